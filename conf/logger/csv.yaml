@@ -1,0 +1,6 @@
+# metrics.jsonl is always written; this adds the csv backend (uavbls/config.py: LoggerConfig).
+defaults:
+  - logger_schema
+  - _self_
+
+backend: csv

@@ -1,0 +1,6 @@
+# metrics.jsonl is always written; this adds the wandb backend (uavbls/config.py: LoggerConfig).
+defaults:
+  - logger_schema
+  - _self_
+
+backend: wandb

@@ -1,0 +1,4 @@
+# Network widths and the Performer (defaults in uavbls/config.py: ModelConfig).
+defaults:
+  - model_schema
+  - _self_

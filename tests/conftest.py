@@ -1,0 +1,63 @@
+"""Shared fixtures: compose the real Hydra config and shrink it for fast tests."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from uavbls.config import register_configs
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+
+# A small scenario and budget that every algorithm can train on in seconds.
+TINY = [
+    "env.n_sensors=4",
+    "env.horizon_slots=20",
+    "train.n_envs=4",
+    "train.total_frames=256",
+    "train.eval_every_frames=128",
+    "train.checkpoint_every_frames=128",
+    "train.progress=false",
+    "eval.episodes=2",
+    "model.actor_hidden=[32,32]",
+    "model.critic_hidden=[32,32]",
+    "model.d_model=16",
+    "model.n_heads=2",
+    "model.n_features=8",
+    "replay.capacity=10000",
+    "logger=none",
+]
+
+TINY_ALGO = {
+    "ppo": ["algo.frames_per_batch=64", "algo.minibatch_size=32", "algo.epochs=2"],
+    "default": ["algo.frames_per_batch=32", "algo.batch_size=32", "algo.init_random_frames=64"],
+}
+
+register_configs()
+torch.set_num_threads(1)  # tests run on a shared 2-core machine
+
+
+def tiny_overrides(algo: str) -> list[str]:
+    return [f"algo={algo}", *TINY, *TINY_ALGO.get(algo, TINY_ALGO["default"])]
+
+
+@pytest.fixture
+def compose_config():
+    def _compose(overrides: list[str] | None = None):
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            return compose("config", overrides=overrides or [])
+
+    return _compose
+
+
+def run_cli(module: str, args: list[str], cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run ``python -m <module> <args>`` as a user would, one torch thread, wandb off."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "disabled", "PYTHONWARNINGS": "ignore"}
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)

@@ -1,0 +1,112 @@
+"""Every registered algorithm learns from a collected batch; SAC-PP's parts are wired as the paper says."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import tiny_overrides
+from torchrl.data.replay_buffers.samplers import PrioritizedSampler, RandomSampler
+
+from uavbls.algos import ALGORITHMS, OffPolicyAlgorithm
+from uavbls.builders import make_agent, make_collector, make_env, resolve_choices
+from uavbls.config import to_config
+from uavbls.models.performer import MultiHeadAttention
+
+
+def build(compose_config, algo: str, *extra: str):
+    config = to_config(compose_config([*tiny_overrides(algo), *extra]))
+    choices = resolve_choices(config)
+    device = torch.device("cpu")
+    env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=config.seed)
+    agent = make_agent(config, choices, env, device)
+    return config, choices, env, agent
+
+
+def collect(config, env, agent, batches: int):
+    collector = make_collector(config, env, agent, torch.device("cpu"))
+    out = []
+    for i, batch in enumerate(collector):
+        out.append((batch, agent.learn(batch)))
+        if i + 1 >= batches:
+            break
+    collector.shutdown()
+    return out
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+@pytest.mark.parametrize("actor", ["mlp", "performer"])
+def test_algorithm_learns_with_finite_losses_and_changes_its_policy(compose_config, algo, actor):
+    config, _, env, agent = build(compose_config, algo, f"model.actor={actor}")
+    before = [p.detach().clone() for p in agent.actor.parameters()]
+    results = collect(config, env, agent, batches=4)
+    metrics = {k: v for _, m in results for k, v in m.items()}
+    losses = {k: v for k, v in metrics.items() if k.startswith("loss_")}
+    assert losses, f"{algo} reported no loss after {agent.frames} frames"
+    assert all(torch.isfinite(v).all() for v in losses.values()), losses
+    assert agent.updates > 0
+    changed = any(not torch.equal(a, b.detach()) for a, b in zip(before, agent.actor.parameters()))
+    assert changed, "the actor's parameters did not move"
+
+
+def test_sac_pp_uses_prioritized_replay_with_importance_weights(compose_config):
+    config, choices, env, agent = build(compose_config, "sac_pp")
+    assert isinstance(agent, OffPolicyAlgorithm)
+    assert choices.replay == "prioritized" and isinstance(agent.buffer.sampler, PrioritizedSampler)
+    collect(config, env, agent, batches=4)
+    sample = agent.buffer.sample()
+    assert "priority_weight" in sample.keys()
+    weights = sample["priority_weight"]
+    assert (weights > 0).all() and (weights <= 1 + 1e-6).all() and weights.std() > 0, "priorities were never written back"
+    # β is annealed from beta_init towards beta_final as frames accumulate.
+    assert config.replay.beta_init < agent.buffer.sampler.beta <= config.replay.beta_final
+
+
+def test_sac_uses_uniform_replay(compose_config):
+    _, _, _, agent = build(compose_config, "sac")
+    assert isinstance(agent.buffer.sampler, RandomSampler)
+
+
+def test_feature_redraw_keeps_collector_policy_and_loss_parameters_identical(compose_config):
+    config, _, env, agent = build(compose_config, "sac_pp", "model.redraw_every=1")
+    attention = next(m for m in agent.actor.modules() if isinstance(m, MultiHeadAttention))
+    projection_before = attention.projection.clone()
+    collect(config, env, agent, batches=4)
+    assert not torch.equal(projection_before, attention.projection), "features were never redrawn"
+    # The loss module's functional copy of the actor holds the very same buffer storage.
+    loss_buffers = [b for k, b in agent.loss_module.actor_network_params.flatten_keys().items() if k.endswith("projection")]
+    assert loss_buffers and any(b.data_ptr() == attention.projection.data_ptr() for b in loss_buffers)
+    assert agent.collector_policy is agent.actor
+    # The policy the collector runs gives the same action as the actor the loss trains.
+    td = env.reset()
+    from tensordict.nn import set_interaction_type
+    from torchrl.envs.utils import ExplorationType
+
+    with torch.no_grad(), set_interaction_type(ExplorationType.DETERMINISTIC):
+        a = agent.collector_policy(td.clone())["action"]
+        with agent.loss_module.actor_network_params.to_module(agent.loss_module.actor_network):
+            b = agent.loss_module.actor_network(td.clone())["action"]
+    torch.testing.assert_close(a, b)
+
+
+def test_temporal_performer_sees_the_last_k_observations(compose_config):
+    _, _, env, _ = build(compose_config, "sac_pp", "model.history=3")
+    td = env.reset()
+    assert td["observation"].shape[-1] == 3 * env.base_env.layout.size
+
+
+def test_sensor_tokens_make_the_actor_independent_of_the_number_of_sensors(compose_config):
+    _, _, _, small = build(compose_config, "sac_pp", "model.tokens=sensors", "model.actor_hidden=[32]")
+    sizes = {name: p.shape for name, p in small.actor.named_parameters() if "encoder" in name}
+    _, _, _, large = build(compose_config, "sac_pp", "model.tokens=sensors", "env.n_sensors=9", "model.actor_hidden=[32]")
+    assert sizes == {name: p.shape for name, p in large.actor.named_parameters() if "encoder" in name}
+
+
+def test_state_dict_round_trip_restores_policy_and_counters(compose_config):
+    config, _, env, agent = build(compose_config, "sac_pp")
+    collect(config, env, agent, batches=3)
+    state = agent.state_dict()
+    _, _, _, fresh = build(compose_config, "sac_pp")
+    fresh.load_state_dict(state)
+    assert (fresh.frames, fresh.updates) == (agent.frames, agent.updates)
+    for a, b in zip(agent.actor.parameters(), fresh.actor.parameters()):
+        torch.testing.assert_close(a, b)

@@ -1,0 +1,191 @@
+"""What every algorithm shares: its config fields, the off-policy learning step and checkpoints.
+
+An algorithm turns collected batches into parameter updates through :meth:`Algorithm.learn`; the
+training loop in ``uavbls.train`` is the same for all of them. Off-policy algorithms store the
+batch in a replay buffer and run ``utd_ratio`` gradient updates per collected frame; subclasses
+only say how to build their networks and loss and how one update uses the loss terms.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.envs import EnvBase
+from torchrl.objectives import LossModule, SoftUpdate
+
+from uavbls.envs.config import require
+from uavbls.models.networks import ObservationLayout
+from uavbls.models.performer import redraw_favor_features
+from uavbls.replay import make_replay_buffer
+
+if TYPE_CHECKING:
+    from uavbls.config import Config
+
+# What a transition keeps in the replay buffer: the per-slot metrics stay out of it.
+TRANSITION_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+@dataclass
+class AlgoConfig:
+    """Fields every algorithm has."""
+
+    name: str = "?"  # registry name, fixed by each algorithm's YAML
+    gamma: float = 0.99  # discount factor
+    frames_per_batch: int = 64  # frames collected (over all envs) between learning steps
+    max_grad_norm: float | None = None  # clip the global gradient norm (None = no clipping)
+
+    def __post_init__(self) -> None:
+        require(0 < self.gamma <= 1, "algo.gamma", self.gamma, "must lie in (0, 1]")
+        require(self.frames_per_batch >= 1, "algo.frames_per_batch", self.frames_per_batch, "must be an integer >= 1")
+        if self.max_grad_norm is not None:
+            require(self.max_grad_norm > 0, "algo.max_grad_norm", self.max_grad_norm, "must be > 0 or null")
+
+
+@dataclass
+class OffPolicyConfig(AlgoConfig):
+    """Fields of the replay-based algorithms (SAC, SAC-PP, TD3, TQC)."""
+
+    batch_size: int = 256  # transitions per gradient update
+    utd_ratio: float = 0.25  # gradient updates per collected frame
+    init_random_frames: int = 2_000  # uniformly random actions before learning starts
+    lr_actor: float = 3e-4
+    lr_critic: float = 3e-4
+    tau: float = 0.005  # soft target update rate: θ' ← τ θ + (1 − τ) θ'
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(self.batch_size >= 1, "algo.batch_size", self.batch_size, "must be an integer >= 1")
+        require(self.utd_ratio > 0, "algo.utd_ratio", self.utd_ratio, "must be > 0")
+        require(self.init_random_frames >= 0, "algo.init_random_frames", self.init_random_frames, "must be >= 0")
+        for name in ("lr_actor", "lr_critic"):
+            require(getattr(self, name) > 0, f"algo.{name}", getattr(self, name), "must be > 0")
+        require(0 < self.tau <= 1, "algo.tau", self.tau, "must lie in (0, 1]")
+
+
+class Algorithm(ABC):
+    """An RL algorithm over the batched env: policies for collection and evaluation, and learning."""
+
+    name: ClassVar[str]
+    config_class: ClassVar[type[AlgoConfig]]
+    default_actor: ClassVar[str] = "mlp"
+    default_replay: ClassVar[str] = "uniform"
+    uses_replay: ClassVar[bool] = True
+
+    collector_policy: TensorDictModule  # explores
+    eval_policy: TensorDictModule  # run under ExplorationType.DETERMINISTIC
+    actor: nn.Module  # the network whose FAVOR+ features get redrawn
+
+    def __init__(self, config: Config, env: EnvBase, layout: ObservationLayout, actor_kind: str, device: torch.device):
+        self.config = config
+        self.algo = config.algo
+        self.device = device
+        self.layout = layout
+        self.actor_kind = actor_kind
+        self.action_spec = env.action_spec_unbatched.to(device)
+        self.frames = 0
+        self.updates = 0
+
+    @abstractmethod
+    def learn(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        """Use one collected batch (shape [B, T]); return metrics as 0-d tensors (no host sync)."""
+
+    @abstractmethod
+    def modules(self) -> dict[str, Any]:
+        """Everything with a state_dict that a checkpoint must hold."""
+
+    def state_dict(self) -> dict[str, Any]:
+        state = {name: module.state_dict() for name, module in self.modules().items()}
+        state["counters"] = {"frames": self.frames, "updates": self.updates}
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name, module in self.modules().items():
+            module.load_state_dict(state[name])
+        self.frames = int(state["counters"]["frames"])
+        self.updates = int(state["counters"]["updates"])
+
+    def _after_update(self) -> None:
+        self.updates += 1
+        redraw_every = self.config.model.redraw_every
+        if self.actor_kind == "performer" and redraw_every and self.updates % redraw_every == 0:
+            redraw_favor_features(self.actor)  # in place: the collector's policy is this very module
+
+    def _clip_and_step(self, optimizers: list[torch.optim.Optimizer], parameters: list[torch.Tensor]) -> None:
+        if self.algo.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(parameters, self.algo.max_grad_norm)
+        for optimizer in optimizers:
+            optimizer.step()
+
+
+class OffPolicyAlgorithm(Algorithm):
+    """Replay buffer → loss → optimizers → target update → priority update."""
+
+    loss_module: LossModule
+    target_updater: SoftUpdate
+
+    def __init__(self, config: Config, env: EnvBase, layout: ObservationLayout, actor_kind: str, replay_kind: str, device: torch.device):
+        super().__init__(config, env, layout, actor_kind, device)
+        self.replay_kind = replay_kind
+        self.build()
+        self.target_updater = SoftUpdate(self.loss_module, tau=self.algo.tau)
+        self.buffer = make_replay_buffer(config.replay, replay_kind, batch_size=self.algo.batch_size, device=device)
+        self.optimizers = self.make_optimizers()
+
+    @abstractmethod
+    def build(self) -> None:
+        """Set ``actor``, ``collector_policy``, ``eval_policy`` and ``loss_module``."""
+
+    @abstractmethod
+    def make_optimizers(self) -> dict[str, torch.optim.Optimizer]: ...
+
+    @abstractmethod
+    def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
+        """One gradient update on a sampled batch; must leave ``td_error`` in ``sample``."""
+
+    def modules(self) -> dict[str, Any]:
+        return {"loss_module": self.loss_module, **{f"optimizer_{name}": opt for name, opt in self.optimizers.items()}}
+
+    def per_beta(self) -> float:
+        """PER β annealed linearly from beta_init to beta_final over the run's frames."""
+        replay = self.config.replay
+        progress = min(1.0, self.frames / self.config.train.total_frames)
+        return replay.beta_init + progress * (replay.beta_final - replay.beta_init)
+
+    def learn(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        self.buffer.extend(batch.select(*TRANSITION_KEYS).reshape(-1))
+        self.frames += batch.numel()
+        if self.frames < self.algo.init_random_frames or len(self.buffer) < self.algo.batch_size:
+            return {}
+        prioritized = self.replay_kind == "prioritized"
+        if prioritized:
+            self.buffer.sampler.beta = self.per_beta()
+        totals: dict[str, torch.Tensor] = {}
+        counts: dict[str, int] = {}
+        n_updates = max(1, round(batch.numel() * self.algo.utd_ratio))
+        for _ in range(n_updates):
+            sample = self.buffer.sample().to(self.device)
+            metrics = self.update(sample)
+            if prioritized:
+                self.buffer.update_tensordict_priority(sample)
+            metrics["td_error"] = sample.get("td_error").detach().mean()
+            for key, value in metrics.items():  # TD3 reports its actor loss only on delayed steps
+                totals[key] = totals.get(key, 0.0) + value.detach()
+                counts[key] = counts.get(key, 0) + 1
+            self._after_update()
+        out = {key: value / counts[key] for key, value in totals.items()}
+        if prioritized:
+            out["per_beta"] = torch.tensor(self.buffer.sampler.beta)
+        return out

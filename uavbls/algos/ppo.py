@@ -1,0 +1,108 @@
+"""PPO (Schulman et al. 2017) on TorchRL's ``ClipPPOLoss`` with GAE (Schulman et al. 2016).
+
+Hyperparameters from the PPO paper's MuJoCo setting (Table 3) as used in TorchRL's reference
+``sota-implementations/ppo/config_mujoco.yaml``: 2048-frame rollouts, 10 epochs of 64-sample
+minibatches, Adam 3e-4 annealed linearly to 0, γ = 0.99, λ = 0.95, clip 0.2, no entropy bonus,
+critic coefficient 0.25, gradient-norm clip 0.5.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from uavbls.algos.base import AlgoConfig, Algorithm
+from uavbls.config import Config
+from uavbls.envs.config import require
+from uavbls.models.networks import ObservationLayout, make_stochastic_actor, make_value_network
+
+
+@dataclass
+class PpoConfig(AlgoConfig):
+    """PPO's own fields."""
+
+    frames_per_batch: int = 2048  # rollout length summed over envs
+    epochs: int = 10  # passes over each rollout
+    minibatch_size: int = 64
+    lr: float = 3e-4
+    anneal_lr: bool = True  # decay the learning rate linearly to 0 over train.total_frames
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_coef: float = 0.0
+    critic_coef: float = 0.25
+    max_grad_norm: float | None = 0.5
+    normalize_advantage: bool = True  # per-minibatch advantage normalisation
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(self.epochs >= 1, "algo.epochs", self.epochs, "must be an integer >= 1")
+        require(
+            1 <= self.minibatch_size <= self.frames_per_batch,
+            "algo.minibatch_size",
+            self.minibatch_size,
+            f"must lie in [1, algo.frames_per_batch={self.frames_per_batch}]",
+        )
+        require(self.lr > 0, "algo.lr", self.lr, "must be > 0")
+        require(0 <= self.gae_lambda <= 1, "algo.gae_lambda", self.gae_lambda, "must lie in [0, 1]")
+        require(self.clip_epsilon > 0, "algo.clip_epsilon", self.clip_epsilon, "must be > 0")
+        require(self.entropy_coef >= 0, "algo.entropy_coef", self.entropy_coef, "must be >= 0")
+        require(self.critic_coef >= 0, "algo.critic_coef", self.critic_coef, "must be >= 0")
+
+
+class Ppo(Algorithm):
+    name = "ppo"
+    config_class = PpoConfig
+    uses_replay = False
+
+    def __init__(self, config: Config, env: EnvBase, layout: ObservationLayout, actor_kind: str, device: torch.device):
+        super().__init__(config, env, layout, actor_kind, device)
+        algo, model = self.algo, config.model
+        self.actor = make_stochastic_actor(layout, self.action_spec, model, actor_kind).to(device)
+        self.collector_policy = self.eval_policy = self.actor
+        critic = make_value_network(layout, model, actor_kind).to(device)
+        self.advantage = GAE(gamma=algo.gamma, lmbda=algo.gae_lambda, value_network=critic, average_gae=False, device=device)
+        self.loss_module = ClipPPOLoss(
+            self.actor,
+            critic,
+            clip_epsilon=algo.clip_epsilon,
+            entropy_bonus=algo.entropy_coef > 0,
+            entropy_coeff=algo.entropy_coef,
+            critic_coeff=algo.critic_coef,
+            loss_critic_type="l2",
+            normalize_advantage=algo.normalize_advantage,
+        )
+        self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=algo.lr)
+
+    def modules(self) -> dict[str, Any]:
+        return {"loss_module": self.loss_module, "optimizer": self.optimizer}
+
+    def learn(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        algo = self.algo
+        self.frames += batch.numel()
+        with torch.no_grad():
+            self.advantage(batch)
+        flat = batch.reshape(-1)
+        if algo.anneal_lr:
+            for group in self.optimizer.param_groups:
+                group["lr"] = algo.lr * max(0.0, 1.0 - self.frames / self.config.train.total_frames)
+        totals: dict[str, torch.Tensor] = {}
+        n_steps = 0
+        for _ in range(algo.epochs):
+            for index in torch.randperm(flat.numel(), device=flat.device).split(algo.minibatch_size):
+                losses = self.loss_module(flat[index])
+                total = sum(value for key, value in losses.items() if key.startswith("loss_"))
+                self.optimizer.zero_grad(set_to_none=True)
+                total.backward()
+                self._clip_and_step([self.optimizer], list(self.loss_module.parameters()))
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction"):
+                    if key in losses.keys():
+                        totals[key] = totals.get(key, 0.0) + losses[key].detach().float().mean()
+                n_steps += 1
+                self._after_update()
+        return {key: value / n_steps for key, value in totals.items()}

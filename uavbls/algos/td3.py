@@ -1,0 +1,90 @@
+"""TD3 (Fujimoto et al. 2018) on TorchRL's ``TD3Loss``: a deterministic actor, twin critics,
+target-policy smoothing and delayed actor and target updates.
+
+Hyperparameters from Fujimoto et al. (2018, section 6.1 and Table 3): exploration noise
+N(0, 0.1), target smoothing noise 0.2 clipped at 0.5, policy delay 2, τ = 0.005, γ = 0.99; Adam
+3e-4 and batch 256 as in TorchRL's reference ``sota-implementations/td3/config.yaml`` (the
+paper's later version of its code uses the same).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.modules import AdditiveGaussianModule
+from torchrl.objectives import TD3Loss
+
+from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig
+from uavbls.envs.config import require
+from uavbls.models.networks import make_deterministic_actor, make_q_network
+
+
+@dataclass
+class Td3Config(OffPolicyConfig):
+    """TD3's own fields."""
+
+    exploration_noise: float = 0.1  # std of the Gaussian noise added to collected actions
+    policy_noise: float = 0.2  # std of the target-policy smoothing noise
+    noise_clip: float = 0.5  # clip of the smoothing noise
+    policy_delay: int = 2  # critic updates per actor (and target) update
+    num_qvalue_nets: int = 2
+    loss_function: str = "l2"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("exploration_noise", "policy_noise", "noise_clip"):
+            require(getattr(self, name) >= 0, f"algo.{name}", getattr(self, name), "must be >= 0")
+        require(self.policy_delay >= 1, "algo.policy_delay", self.policy_delay, "must be an integer >= 1")
+        require(self.loss_function in ("l2", "smooth_l1"), "algo.loss_function", self.loss_function, "must be 'l2' or 'smooth_l1'")
+
+
+class Td3(OffPolicyAlgorithm):
+    name = "td3"
+    config_class = Td3Config
+
+    def build(self) -> None:
+        algo, model = self.algo, self.config.model
+        self.actor = make_deterministic_actor(self.layout, self.action_spec, model, self.actor_kind).to(self.device)
+        noise = AdditiveGaussianModule(
+            spec=self.action_spec, sigma_init=algo.exploration_noise, sigma_end=algo.exploration_noise, device=self.device
+        )
+        self.collector_policy = TensorDictSequential(self.actor, noise)
+        self.eval_policy = self.actor
+        critic = make_q_network(self.layout, self.action_spec, model, self.actor_kind).to(self.device)
+        self.loss_module = TD3Loss(
+            self.actor,
+            critic,
+            action_spec=self.action_spec,
+            num_qvalue_nets=algo.num_qvalue_nets,
+            policy_noise=algo.policy_noise,
+            noise_clip=algo.noise_clip,
+            loss_function=algo.loss_function,
+        )
+        self.loss_module.make_value_estimator(gamma=algo.gamma)
+
+    def make_optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        loss, algo = self.loss_module, self.algo
+        return {
+            "actor": torch.optim.Adam(loss.actor_network_params.flatten_keys().values(), lr=algo.lr_actor),
+            "critic": torch.optim.Adam(loss.qvalue_network_params.flatten_keys().values(), lr=algo.lr_critic),
+        }
+
+    def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
+        critic_opt, actor_opt = self.optimizers["critic"], self.optimizers["actor"]
+        loss_q, meta = self.loss_module.value_loss(sample)
+        sample.set("td_error", meta["td_error"].detach().max(0)[0])
+        critic_opt.zero_grad(set_to_none=True)
+        loss_q.backward()
+        self._clip_and_step([critic_opt], list(self.loss_module.qvalue_network_params.flatten_keys().values()))
+        metrics = {"loss_qvalue": loss_q.detach()}
+        if (self.updates + 1) % self.algo.policy_delay == 0:
+            loss_actor, _ = self.loss_module.actor_loss(sample)
+            actor_opt.zero_grad(set_to_none=True)
+            loss_actor.backward()
+            self._clip_and_step([actor_opt], list(self.loss_module.actor_network_params.flatten_keys().values()))
+            self.target_updater.step()
+            metrics["loss_actor"] = loss_actor.detach()
+        return metrics

@@ -1,0 +1,173 @@
+"""Typed schemas of every Hydra config group, stored in Hydra's ConfigStore.
+
+Each YAML file under ``conf/`` starts from one of these schemas (``defaults: [<group>_schema]``),
+so an unknown key or a wrongly typed value fails when the config is composed, and
+:func:`to_config` (called before anything is built) runs the ``__post_init__`` range checks.
+Network input/output shapes never live here: they come from the env specs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from uavbls.envs.config import ConfigError, EnvConfig, require
+
+
+@dataclass
+class ModelConfig:
+    """Actor and critic networks (widths only; shapes come from the env specs)."""
+
+    actor: str = "auto"  # "performer" | "mlp" | "auto" (the algorithm's default: performer for sac_pp)
+    actor_hidden: list[int] = field(default_factory=lambda: [256, 256])  # MLP actor / Performer head widths
+    critic_hidden: list[int] = field(default_factory=lambda: [256, 256])  # Q-network (or PPO value) widths
+    activation: str = "relu"  # "relu" | "tanh" | "elu"
+    # Performer actor (Choromanski et al. 2021). "temporal": the last `history` observations are the
+    # tokens (the paper's temporal-dependency motivation); "sensors": one token per sensor plus a
+    # UAV token, which makes the actor independent of the number of sensors.
+    tokens: str = "temporal"
+    history: int = 4  # K, observations per temporal token sequence (also fed to the critic)
+    d_model: int = 64  # attention width
+    n_heads: int = 4
+    n_layers: int = 1
+    n_features: int = 64  # FAVOR+ random features per head
+    attention: str = "favor"  # "favor" (linear, FAVOR+) | "softmax" (exact attention)
+    redraw_every: int = 1000  # redraw FAVOR+ features every N gradient updates (0 = never)
+
+    def __post_init__(self) -> None:
+        require(self.actor in ("auto", "performer", "mlp"), "model.actor", self.actor, "must be 'auto', 'performer' or 'mlp'")
+        require(self.activation in ("relu", "tanh", "elu"), "model.activation", self.activation, "must be 'relu', 'tanh' or 'elu'")
+        require(self.tokens in ("temporal", "sensors"), "model.tokens", self.tokens, "must be 'temporal' or 'sensors'")
+        require(self.attention in ("favor", "softmax"), "model.attention", self.attention, "must be 'favor' or 'softmax'")
+        for name in ("actor_hidden", "critic_hidden"):
+            widths = getattr(self, name)
+            require(len(widths) > 0 and all(w >= 1 for w in widths), f"model.{name}", widths, "must be a non-empty list of integers >= 1")
+        for name in ("history", "d_model", "n_heads", "n_layers", "n_features"):
+            require(getattr(self, name) >= 1, f"model.{name}", getattr(self, name), "must be an integer >= 1")
+        require(self.d_model % self.n_heads == 0, "model.d_model", self.d_model, f"must be divisible by model.n_heads={self.n_heads}")
+        require(self.redraw_every >= 0, "model.redraw_every", self.redraw_every, "must be >= 0 (0 = never redraw)")
+
+
+@dataclass
+class ReplayConfig:
+    """Replay buffer of the off-policy algorithms; prioritized = PER (Schaul et al. 2016)."""
+
+    kind: str = "auto"  # "prioritized" | "uniform" | "auto" (the algorithm's default)
+    capacity: int = 1_000_000  # transitions kept
+    alpha: float = 0.6  # PER prioritisation exponent α (Schaul et al.: 0.6 proportional)
+    beta_init: float = 0.4  # PER importance-sampling exponent β at the start ...
+    beta_final: float = 1.0  # ... annealed linearly to this value over train.total_frames
+    eps: float = 1e-6  # added to |δ| so no transition gets zero priority
+    sum_tree: str = "auto"  # "auto" (TorchRL's compiled tree, plain torch if it fails to load) | "torchrl" | "torch"
+
+    def __post_init__(self) -> None:
+        require(self.kind in ("auto", "prioritized", "uniform"), "replay.kind", self.kind, "must be 'auto', 'prioritized' or 'uniform'")
+        require(self.capacity >= 1, "replay.capacity", self.capacity, "must be an integer >= 1")
+        require(self.alpha >= 0, "replay.alpha", self.alpha, "must be >= 0")
+        for name in ("beta_init", "beta_final"):
+            require(0 <= getattr(self, name) <= 1, f"replay.{name}", getattr(self, name), "must lie in [0, 1]")
+        require(self.eps > 0, "replay.eps", self.eps, "must be > 0")
+        require(self.sum_tree in ("auto", "torchrl", "torch"), "replay.sum_tree", self.sum_tree, "must be 'auto', 'torchrl' or 'torch'")
+
+
+@dataclass
+class LoggerConfig:
+    """Where metrics go besides the run folder's ``metrics.jsonl`` (always written)."""
+
+    backend: str = "wandb"  # "wandb" | "csv" | "none"
+    mode: str = "offline"  # wandb mode: "offline" (no account or network) | "online" | "disabled"
+    project: str = "uavbls"
+    entity: str | None = None
+    group: str | None = None  # wandb group; None = "<algo>-n<sensors>" so seeds of one setting group together
+    tags: list[str] = field(default_factory=list)
+    init_timeout_s: float = 30.0  # give up on wandb.init after this long and continue with the local log
+
+    def __post_init__(self) -> None:
+        require(self.backend in ("wandb", "csv", "none"), "logger.backend", self.backend, "must be 'wandb', 'csv' or 'none'")
+        require(self.mode in ("offline", "online", "disabled"), "logger.mode", self.mode, "must be 'offline', 'online' or 'disabled'")
+        require(self.init_timeout_s > 0, "logger.init_timeout_s", self.init_timeout_s, "must be > 0")
+
+
+@dataclass
+class TrainConfig:
+    """Budget and cadence of a training run."""
+
+    total_frames: int = 40_000  # environment steps summed over all parallel envs
+    n_envs: int = 8  # B, batch size of the collection env
+    eval_every_frames: int = 10_000  # deterministic evaluation cadence
+    checkpoint_every_frames: int = 10_000  # latest.pt cadence (also written at the end)
+    progress: bool = True  # tqdm progress bar
+    plots: bool = True  # training-curve and trajectory PNGs at the end
+
+    def __post_init__(self) -> None:
+        for name in ("total_frames", "n_envs", "eval_every_frames", "checkpoint_every_frames"):
+            require(getattr(self, name) >= 1, f"train.{name}", getattr(self, name), "must be an integer >= 1")
+
+
+@dataclass
+class EvalConfig:
+    """Deterministic evaluation on held-out episode seeds (same sensor map, fresh traffic)."""
+
+    episodes: int = 8  # evaluated in parallel as one batch
+    seed_offset: int = 1_000_003  # eval seeds = seed + seed_offset: disjoint from training seeds
+
+    def __post_init__(self) -> None:
+        require(self.episodes >= 1, "eval.episodes", self.episodes, "must be an integer >= 1")
+
+
+@dataclass
+class Config:
+    """The root config of ``python -m uavbls.train``."""
+
+    env: EnvConfig = MISSING
+    algo: Any = MISSING  # one of the schemas in uavbls.algos (selected with algo=<name>)
+    model: ModelConfig = MISSING
+    replay: ReplayConfig = MISSING
+    logger: LoggerConfig = MISSING
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    seed: int = 0
+    device: str = "auto"  # "auto" (CUDA when available) | "cpu" | "cuda" | "cuda:N"
+    threads: int | None = None  # torch intra-op threads; None keeps torch's default
+    run_name: str | None = None  # wandb run name; None = "<algo>-s<seed>"
+
+    def __post_init__(self) -> None:
+        require(
+            self.device == "auto" or self.device == "cpu" or self.device.startswith("cuda"),
+            "device",
+            self.device,
+            "must be 'auto', 'cpu', 'cuda' or 'cuda:N'",
+        )
+        if self.threads is not None:
+            require(self.threads >= 1, "threads", self.threads, "must be an integer >= 1 or null")
+
+
+def register_configs() -> None:
+    """Store every schema in Hydra's ConfigStore (idempotent)."""
+    from uavbls.algos import ALGORITHMS
+
+    cs = ConfigStore.instance()
+    cs.store(name="config_schema", node=Config)
+    cs.store(group="env", name="env_schema", node=EnvConfig)
+    cs.store(group="model", name="model_schema", node=ModelConfig)
+    cs.store(group="replay", name="replay_schema", node=ReplayConfig)
+    cs.store(group="logger", name="logger_schema", node=LoggerConfig)
+    for name, algorithm in ALGORITHMS.items():
+        cs.store(group="algo", name=f"{name}_schema", node=algorithm.config_class)
+
+
+def to_config(cfg: DictConfig) -> Config:
+    """Turn a composed DictConfig into typed dataclasses, running every range check.
+
+    Raises :class:`ConfigError` with a one-line message naming the field.
+    """
+    try:
+        config = OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as error:
+        raise ConfigError(str(error).splitlines()[0]) from None
+    assert isinstance(config, Config)
+    return config

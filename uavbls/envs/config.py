@@ -1,0 +1,300 @@
+"""Typed schema of the simulator's parameters: the defaults are the scenario of
+``shared/reference/parameters.md`` (documented with sources in ``docs/model.md``).
+
+Each group is a dataclass; Hydra stores them in its ConfigStore (``uavbls.config``), so a
+misspelled key or a wrongly typed value fails when the config is composed, and
+``__post_init__`` rejects out-of-range or inconsistent values with a message naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from uavbls import physics
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field, the value and what is allowed."""
+
+
+def require(condition: bool, field_name: str, value: Any, allowed: str) -> None:
+    """Raise :class:`ConfigError` naming ``field_name`` unless ``condition`` holds."""
+    if not condition:
+        raise ConfigError(f"{field_name}={value!r} is invalid: {allowed}")
+
+
+def require_positive(prefix: str, **values: float) -> None:
+    for name, value in values.items():
+        require(value > 0 and math.isfinite(value), f"{prefix}.{name}", value, "must be a finite number > 0")
+
+
+@dataclass
+class AreaConfig:
+    """Monitoring area, UAV altitude and start (constraints C1–C2; section IV-A)."""
+
+    size_x_m: float = 400.0  # X_max − X_min; origin at the bottom-left corner
+    size_y_m: float = 400.0  # Y_max − Y_min
+    altitude_m: float = 50.0  # fixed flight altitude z^U
+    start_x_m: float = 100.0  # initial UAV position (paper: (100, 100))
+    start_y_m: float = 100.0
+
+    def __post_init__(self) -> None:
+        require_positive("env.area", size_x_m=self.size_x_m, size_y_m=self.size_y_m, altitude_m=self.altitude_m)
+        require(0 <= self.start_x_m <= self.size_x_m, "env.area.start_x_m", self.start_x_m, f"must lie in [0, {self.size_x_m}]")
+        require(0 <= self.start_y_m <= self.size_y_m, "env.area.start_y_m", self.start_y_m, f"must lie in [0, {self.size_y_m}]")
+
+
+@dataclass
+class UavConfig:
+    """UAV action limits (constraints C3–C5) and rotary-wing propulsion (Zeng et al. 2019, Table I)."""
+
+    max_move_x_m: float = 10.0  # x_max: largest |a^x| per slot
+    max_move_y_m: float = 10.0  # y_max: largest |a^y| per slot
+    tx_power_min_W: float = 0.0  # P_min^U
+    tx_power_max_W: float = 10.0  # P_max^U
+    weight_N: float = 20.0  # W, aircraft weight
+    air_density_kg_m3: float = 1.225  # ρ
+    rotor_radius_m: float = 0.4  # R
+    rotor_disc_area_m2: float = 0.503  # A
+    blade_angular_velocity_rad_s: float = 300.0  # Ω
+    tip_speed_m_s: float = 120.0  # U_tip
+    rotor_solidity: float = 0.05  # s
+    profile_drag_coefficient: float = 0.012  # δ
+    induced_power_correction: float = 0.1  # k
+    fuselage_drag_ratio: float = 0.6  # d0
+
+    def __post_init__(self) -> None:
+        require_positive(
+            "env.uav",
+            max_move_x_m=self.max_move_x_m,
+            max_move_y_m=self.max_move_y_m,
+            tx_power_max_W=self.tx_power_max_W,
+            weight_N=self.weight_N,
+            air_density_kg_m3=self.air_density_kg_m3,
+            rotor_radius_m=self.rotor_radius_m,
+            rotor_disc_area_m2=self.rotor_disc_area_m2,
+            blade_angular_velocity_rad_s=self.blade_angular_velocity_rad_s,
+            tip_speed_m_s=self.tip_speed_m_s,
+            rotor_solidity=self.rotor_solidity,
+            profile_drag_coefficient=self.profile_drag_coefficient,
+        )
+        require(self.tx_power_min_W >= 0, "env.uav.tx_power_min_W", self.tx_power_min_W, "must be >= 0")
+        require(
+            self.tx_power_min_W < self.tx_power_max_W,
+            "env.uav.tx_power_min_W",
+            self.tx_power_min_W,
+            f"must be < env.uav.tx_power_max_W={self.tx_power_max_W}",
+        )
+        require(self.induced_power_correction >= 0, "env.uav.induced_power_correction", self.induced_power_correction, "must be >= 0")
+        require(self.fuselage_drag_ratio >= 0, "env.uav.fuselage_drag_ratio", self.fuselage_drag_ratio, "must be >= 0")
+
+    @property
+    def blade_profile_W(self) -> float:
+        """P0 = δ/8 ρ s A Ω³ R³ (Zeng et al. 2019, eq. 64)."""
+        c = self
+        return c.profile_drag_coefficient / 8 * c.air_density_kg_m3 * c.rotor_solidity * c.rotor_disc_area_m2 * (c.blade_angular_velocity_rad_s * c.rotor_radius_m) ** 3
+
+    @property
+    def induced_W(self) -> float:
+        """Pi = (1 + k) W^1.5 / sqrt(2 ρ A) (Zeng et al. 2019, eq. 64)."""
+        return (1 + self.induced_power_correction) * self.weight_N**1.5 / math.sqrt(2 * self.air_density_kg_m3 * self.rotor_disc_area_m2)
+
+    @property
+    def induced_velocity_m_s(self) -> float:
+        """v0 = sqrt(W / (2 ρ A)), mean rotor induced velocity in hover."""
+        return math.sqrt(self.weight_N / (2 * self.air_density_kg_m3 * self.rotor_disc_area_m2))
+
+    def propulsion_kwargs(self) -> dict[str, float]:
+        """Keyword arguments of :func:`uavbls.physics.rotary_wing_power_W`."""
+        return {
+            "blade_profile_W": self.blade_profile_W,
+            "induced_W": self.induced_W,
+            "tip_speed_m_s": self.tip_speed_m_s,
+            "induced_velocity_m_s": self.induced_velocity_m_s,
+            "fuselage_drag_ratio": self.fuselage_drag_ratio,
+            "air_density_kg_m3": self.air_density_kg_m3,
+            "rotor_solidity": self.rotor_solidity,
+            "rotor_disc_area_m2": self.rotor_disc_area_m2,
+        }
+
+
+@dataclass
+class WptConfig:
+    """Downlink WPT (eq. 1) and the non-linear rectifier (eq. 2)."""
+
+    carrier_Hz: float = 915e6  # ISM band of common RF harvesters; λ = 0.328 m
+    gain_tx_dBi: float = 0.0  # G_T, omnidirectional (paper, section II-A)
+    gain_rx_dBi: float = 0.0  # G_R
+    path_loss_exponent: float = 2.0  # Friis exponent (free space)
+    sensitivity_dBm: float = -30.0  # P_min: ultra-low-power rectenna sensitivity (our assumption)
+    saturation_dBm: float = -10.0  # P_max: rectifier saturation (our assumption)
+    # η(x) = Σ c_k x^k with x in dBm: a quadratic fit through 3 % at −30 dBm, 22 % at −20 dBm and
+    # 35 % at −10 dBm (our assumption, in the range reported for ultra-low-power rectennas).
+    efficiency_poly_dBm: list[float] = field(default_factory=lambda: [0.42, 0.004, -0.0003])
+    # D_max; None derives it as the slant distance where P_max^U just reaches P_min (≈ 82.4 m).
+    coverage_m: float | None = None
+
+    def __post_init__(self) -> None:
+        require_positive("env.wpt", carrier_Hz=self.carrier_Hz, path_loss_exponent=self.path_loss_exponent)
+        require(
+            self.sensitivity_dBm < self.saturation_dBm,
+            "env.wpt.sensitivity_dBm",
+            self.sensitivity_dBm,
+            f"must be < env.wpt.saturation_dBm={self.saturation_dBm}",
+        )
+        require(len(self.efficiency_poly_dBm) > 0, "env.wpt.efficiency_poly_dBm", self.efficiency_poly_dBm, "needs at least one coefficient")
+        if self.coverage_m is not None:
+            require_positive("env.wpt", coverage_m=self.coverage_m)
+        # η must be a valid efficiency over the rectifier's operating range.
+        for p_dBm in (self.sensitivity_dBm, self.saturation_dBm):
+            eta = sum(c * p_dBm**k for k, c in enumerate(self.efficiency_poly_dBm))
+            require(
+                0.0 <= eta <= 1.0,
+                "env.wpt.efficiency_poly_dBm",
+                self.efficiency_poly_dBm,
+                f"η({p_dBm} dBm)={eta:.3f} must lie in [0, 1]",
+            )
+
+    @property
+    def wavelength_m(self) -> float:
+        return physics.wavelength_m(self.carrier_Hz)
+
+    @property
+    def sensitivity_W(self) -> float:
+        return float(physics.dbm_to_watt(self.sensitivity_dBm))
+
+    @property
+    def saturation_W(self) -> float:
+        return float(physics.dbm_to_watt(self.saturation_dBm))
+
+    def derived_coverage_m(self, tx_power_max_W: float) -> float:
+        """Slant distance at which eq. 1 with P_max^U equals P_min."""
+        gains = float(physics.db_to_linear(self.gain_tx_dBi + self.gain_rx_dBi))
+        ratio = tx_power_max_W * gains * self.wavelength_m**2 / ((4 * math.pi) ** 2 * self.sensitivity_W)
+        return ratio ** (1.0 / self.path_loss_exponent)
+
+
+@dataclass
+class ChannelConfig:
+    """Uplink air-to-ground channel (eqs. 3–6) and constraint C6."""
+
+    los_C: float = 9.61  # Al-Hourani et al. 2014, urban S-curve parameter C
+    los_D: float = 0.16  # urban S-curve parameter D
+    nlos_kappa: float = 0.2  # κ, extra NLoS attenuation (−7 dB)
+    beta0_dB: float = -30.0  # β0, path loss at 1 m
+    path_loss_exponent: float = 2.2  # α of the uplink
+    noise_dBm: float = -110.0  # σ² over the uplink band
+    bandwidth_Hz: float = 1e6  # total OFDMA uplink bandwidth B
+    rate_threshold_bps: float = 1e5  # R_th (C6)
+    # "expected": E|h|² of eq. 5 (the paper's model); "sampled": per-slot LoS draw with P_LoS plus
+    # Rician(K) small-scale fading for LoS and Rayleigh for NLoS.
+    fading: str = "expected"
+    rician_K_dB: float = 10.0  # K-factor of the LoS Rician fading, used when fading="sampled"
+
+    def __post_init__(self) -> None:
+        require_positive("env.channel", los_C=self.los_C, los_D=self.los_D, path_loss_exponent=self.path_loss_exponent, bandwidth_Hz=self.bandwidth_Hz)
+        require(0 < self.nlos_kappa <= 1, "env.channel.nlos_kappa", self.nlos_kappa, "must lie in (0, 1]")
+        require(self.rate_threshold_bps >= 0, "env.channel.rate_threshold_bps", self.rate_threshold_bps, "must be >= 0")
+        require(self.fading in ("expected", "sampled"), "env.channel.fading", self.fading, "must be 'expected' or 'sampled'")
+
+    @property
+    def beta0(self) -> float:
+        return float(physics.db_to_linear(self.beta0_dB))
+
+    @property
+    def noise_W(self) -> float:
+        return float(physics.dbm_to_watt(self.noise_dBm))
+
+    @property
+    def rician_K(self) -> float:
+        return float(physics.db_to_linear(self.rician_K_dB))
+
+
+@dataclass
+class TrafficConfig:
+    """Data arrivals at each BLS (section IV-A): Bernoulli occurrence, normal volume clipped at 0."""
+
+    arrival_probability: float = 0.3  # chance a BLS generates new data in a slot
+    volume_mean_bits: float = 5e5  # mean of the normal data volume
+    volume_std_bits: float = 1e5  # standard deviation of the data volume
+
+    def __post_init__(self) -> None:
+        require(0 <= self.arrival_probability <= 1, "env.traffic.arrival_probability", self.arrival_probability, "must lie in [0, 1]")
+        require(self.volume_mean_bits >= 0, "env.traffic.volume_mean_bits", self.volume_mean_bits, "must be >= 0")
+        require(self.volume_std_bits >= 0, "env.traffic.volume_std_bits", self.volume_std_bits, "must be >= 0")
+
+
+@dataclass
+class RewardConfig:
+    """r = −α E/E_ref + β D/D_ref + γ F + r^P (the paper's eq. 11, normalised)."""
+
+    alpha: float = 1.0  # weight of the UAV energy term
+    beta: float = 1.0  # weight of the collected-data term
+    gamma: float = 1.0  # weight of the fairness term
+    energy_ref_J: float = 168.48  # E_ref: one slot of hovering (P(0) t_d)
+    data_ref_bits: float = 1e6  # D_ref
+    out_of_area_penalty: float = -1.0  # r^P for an action that would leave the area
+    fairness_over: str = "energy"  # "energy" (the paper's eq. 7) or "data" (cumulative collected bits)
+
+    def __post_init__(self) -> None:
+        for name in ("alpha", "beta", "gamma"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, f"env.reward.{name}", value, "must be a finite number >= 0")
+        require_positive("env.reward", energy_ref_J=self.energy_ref_J, data_ref_bits=self.data_ref_bits)
+        require(self.out_of_area_penalty <= 0, "env.reward.out_of_area_penalty", self.out_of_area_penalty, "must be <= 0 (a penalty)")
+        require(self.fairness_over in ("energy", "data"), "env.reward.fairness_over", self.fairness_over, "must be 'energy' or 'data'")
+
+
+@dataclass
+class EnvConfig:
+    """The UAV–BLS scenario: every parameter of the simulator."""
+
+    n_sensors: int = 20  # N_SN
+    slot_s: float = 1.0  # t_d
+    horizon_slots: int = 200  # T; the episode truncates after T slots
+    # "fixed": one layout drawn from layout_seed for the env's lifetime; "resample": a new uniform
+    # layout for every episode of every batch row.
+    layout: str = "fixed"
+    layout_seed: int = 0  # seed of the fixed layout, separate from the episode seed so that
+    # evaluation on held-out seeds keeps the sensor map and varies only the traffic and fading
+    sensor_positions_m: list[list[float]] | None = None  # explicit [[x, y], ...]; overrides layout
+    observation: str = "paper"  # "paper": UAV, sensor positions, flags; "rich": + queues, energy, time
+    area: AreaConfig = field(default_factory=AreaConfig)
+    uav: UavConfig = field(default_factory=UavConfig)
+    wpt: WptConfig = field(default_factory=WptConfig)
+    channel: ChannelConfig = field(default_factory=ChannelConfig)
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        require(self.n_sensors >= 1, "env.n_sensors", self.n_sensors, "must be an integer >= 1")
+        require_positive("env", slot_s=self.slot_s)
+        require(self.horizon_slots >= 1, "env.horizon_slots", self.horizon_slots, "must be an integer >= 1")
+        require(self.layout in ("fixed", "resample"), "env.layout", self.layout, "must be 'fixed' or 'resample'")
+        require(self.observation in ("paper", "rich"), "env.observation", self.observation, "must be 'paper' or 'rich'")
+        if self.sensor_positions_m is not None:
+            positions = self.sensor_positions_m
+            require(
+                len(positions) == self.n_sensors and all(len(p) == 2 for p in positions),
+                "env.sensor_positions_m",
+                positions,
+                f"must be a list of env.n_sensors={self.n_sensors} [x, y] pairs",
+            )
+            inside = all(0 <= x <= self.area.size_x_m and 0 <= y <= self.area.size_y_m for x, y in positions)
+            require(inside, "env.sensor_positions_m", positions, "every sensor must lie inside the area")
+        coverage = self.coverage_m
+        require(
+            coverage > self.area.altitude_m,
+            "env.wpt.coverage_m",
+            coverage,
+            f"D_max must exceed env.area.altitude_m={self.area.altitude_m}, or no sensor is ever in range",
+        )
+
+    @property
+    def coverage_m(self) -> float:
+        """D_max: the configured value or the one derived from P_max^U and P_min."""
+        if self.wpt.coverage_m is not None:
+            return self.wpt.coverage_m
+        return self.wpt.derived_coverage_m(self.uav.tx_power_max_W)

@@ -1,0 +1,277 @@
+"""The UAV–BLS system as a natively batched TorchRL environment.
+
+All state lives in tensors of leading size ``B`` on one device; ``_step`` is a fixed sequence of
+vectorised physics calls (``uavbls.physics``) with no Python loop over environments or sensors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from uavbls import physics
+from uavbls.envs.config import EnvConfig
+
+# Per-slot metrics every step returns, in SI units (scalars per env unless noted).
+SCALAR_METRICS = ("data_bits", "energy_J", "energy_propulsion_J", "energy_charging_J", "fairness", "generated_bits", "tx_power_W", "out_of_area")
+PER_SENSOR_METRICS = ("harvested_power_W", "rate_bps", "pending_bits", "collected_bits")
+METRIC_KEYS = (*SCALAR_METRICS, *PER_SENSOR_METRICS, "uav_position")
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Where each part of the flat ``observation`` vector lies (all entries normalised to [0, 1])."""
+
+    n_sensors: int
+    rich: bool
+
+    @property
+    def uav(self) -> slice:
+        return slice(0, 2)
+
+    @property
+    def sensors(self) -> slice:  # x_1, y_1, x_2, y_2, ...
+        return slice(2, 2 + 2 * self.n_sensors)
+
+    @property
+    def flags(self) -> slice:
+        start = 2 + 2 * self.n_sensors
+        return slice(start, start + self.n_sensors)
+
+    @property
+    def queues(self) -> slice:  # rich only: q / (q + mean arrival volume)
+        start = 2 + 3 * self.n_sensors
+        return slice(start, start + self.n_sensors)
+
+    @property
+    def energy_shares(self) -> slice:  # rich only: cumulative harvested energy / its maximum
+        start = 2 + 4 * self.n_sensors
+        return slice(start, start + self.n_sensors)
+
+    @property
+    def time_left(self) -> slice:  # rich only: 1 − t / T
+        start = 2 + 5 * self.n_sensors
+        return slice(start, start + 1)
+
+    @property
+    def size(self) -> int:
+        return 2 + 3 * self.n_sensors + (2 * self.n_sensors + 1 if self.rich else 0)
+
+    @property
+    def per_sensor_features(self) -> int:
+        """Features per sensor token: relative x, y, flag (+ queue, energy share when rich)."""
+        return 5 if self.rich else 3
+
+
+class UavBlsEnv(EnvBase):
+    """A UAV charging and collecting from ``n_sensors`` batteryless sensors, ``batch_size=[B]``.
+
+    Action in [-1, 1]³: (a^x, a^y) scaled to ±(x_max, y_max) metres and the transmit power scaled
+    to [P_min^U, P_max^U]. Actions outside [-1, 1] are clipped; non-finite actions raise.
+    """
+
+    batch_locked = True
+
+    def __init__(self, config: EnvConfig | None = None, *, batch_size: int = 1, device: str | torch.device = "cpu", seed: int | None = None):
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} is invalid: must be an integer >= 1")
+        super().__init__(device=device, batch_size=torch.Size([batch_size]))
+        self.config = config = config if config is not None else EnvConfig()
+        self.n_sensors = config.n_sensors
+        self.layout = ObservationLayout(config.n_sensors, rich=config.observation == "rich")
+        self.coverage_m = config.coverage_m
+        self._propulsion = config.uav.propulsion_kwargs()
+        self._generator = torch.Generator(device=self.device)
+        self._make_spec()
+        self._allocate_state()
+        self._fixed_sensor_xy = self._initial_layout()
+        self.sensor_xy_m[:] = self._fixed_sensor_xy
+        self.set_seed(0 if seed is None else seed)
+
+    # ------------------------------------------------------------------ specs and state
+    def _make_spec(self) -> None:
+        b, n, dev = self.batch_size, self.n_sensors, self.device
+        metric = {key: Unbounded(shape=(*b,), device=dev) for key in SCALAR_METRICS}
+        metric.update({key: Unbounded(shape=(*b, n), device=dev) for key in PER_SENSOR_METRICS})
+        metric["uav_position"] = Unbounded(shape=(*b, 2), device=dev)
+        self.observation_spec = Composite(
+            observation=Bounded(0.0, 1.0, shape=(*b, self.layout.size), device=dev),
+            **metric,
+            shape=b,
+            device=dev,
+        )
+        self.action_spec = Bounded(-1.0, 1.0, shape=(*b, 3), device=dev)
+        self.reward_spec = Unbounded(shape=(*b, 1), device=dev)
+        flag = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=dev)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=b, device=dev)
+
+    def _allocate_state(self) -> None:
+        b, n, dev = self.batch_size[0], self.n_sensors, self.device
+        self.uav_xy_m = torch.zeros(b, 2, device=dev)
+        self.sensor_xy_m = torch.zeros(b, n, 2, device=dev)
+        self.queue_bits = torch.zeros(b, n, device=dev)
+        self.harvested_J = torch.zeros(b, n, device=dev)  # cumulative, drives the fairness of eq. 7
+        self.collected_total_bits = torch.zeros(b, n, device=dev)
+        self.generated_total_bits = torch.zeros(b, n, device=dev)
+        self.slot = torch.zeros(b, dtype=torch.long, device=dev)
+        cfg = self.config
+        self._area_m = torch.tensor([cfg.area.size_x_m, cfg.area.size_y_m], device=dev)
+        self._start_m = torch.tensor([cfg.area.start_x_m, cfg.area.start_y_m], device=dev)
+        self._max_move_m = torch.tensor([cfg.uav.max_move_x_m, cfg.uav.max_move_y_m], device=dev)
+
+    def _initial_layout(self) -> torch.Tensor:
+        cfg = self.config
+        if cfg.sensor_positions_m is not None:
+            return torch.tensor(cfg.sensor_positions_m, dtype=torch.float32, device=self.device)
+        layout_generator = torch.Generator(device=self.device).manual_seed(cfg.layout_seed)
+        return torch.rand(self.n_sensors, 2, generator=layout_generator, device=self.device) * self._area_m
+
+    @property
+    def sensor_layout_m(self) -> torch.Tensor:
+        """The fixed sensor map, (N, 2) metres (per-row maps live in ``sensor_xy_m``)."""
+        return self._fixed_sensor_xy
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._generator.manual_seed(int(seed) if seed is not None else torch.seed())
+
+    # ------------------------------------------------------------------ reset
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        rows = None if tensordict is None else tensordict.get("_reset", None)
+        mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device) if rows is None else rows.reshape(self.batch_size)
+        self.uav_xy_m[mask] = self._start_m
+        self.queue_bits[mask] = 0.0
+        self.harvested_J[mask] = 0.0
+        self.collected_total_bits[mask] = 0.0
+        self.generated_total_bits[mask] = 0.0
+        self.slot[mask] = 0
+        if self.config.layout == "resample" and self.config.sensor_positions_m is None:
+            fresh = torch.rand(*self.sensor_xy_m.shape, generator=self._generator, device=self.device) * self._area_m
+            self.sensor_xy_m[mask] = fresh[mask]
+        zeros_b = torch.zeros(self.batch_size, device=self.device)
+        zeros_bn = torch.zeros(*self.batch_size, self.n_sensors, device=self.device)
+        out = {key: zeros_b for key in SCALAR_METRICS}
+        out.update({key: zeros_bn for key in PER_SENSOR_METRICS})
+        out["pending_bits"] = self.queue_bits.clone()
+        out["uav_position"] = self.uav_xy_m.clone()
+        out["observation"] = self._observation()
+        not_done = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
+        out.update(done=not_done, terminated=not_done.clone(), truncated=not_done.clone())
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    # ------------------------------------------------------------------ step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        cfg, gen = self.config, self._generator
+        action = tensordict.get("action")
+        if not torch.isfinite(action).all():
+            raise ValueError("UavBlsEnv received a non-finite action (NaN or inf); actions must be finite numbers in [-1, 1]")
+        action = action.clamp(-1.0, 1.0)
+
+        # Move (C1–C4): clip to the area; a move that would leave it earns r^P.
+        target_xy = self.uav_xy_m + action[..., :2] * self._max_move_m
+        new_xy = torch.minimum(torch.maximum(target_xy, torch.zeros_like(target_xy)), self._area_m)
+        out_of_area = (new_xy != target_xy).any(dim=-1)
+        speed_m_s = torch.linalg.vector_norm(new_xy - self.uav_xy_m, dim=-1) / cfg.slot_s
+        self.uav_xy_m = new_xy
+        tx_power_W = cfg.uav.tx_power_min_W + (action[..., 2] + 1.0) * 0.5 * (cfg.uav.tx_power_max_W - cfg.uav.tx_power_min_W)
+
+        # WPT to the sensors within D_max (eqs. 1–2).
+        horizontal_m = torch.linalg.vector_norm(self.sensor_xy_m - new_xy.unsqueeze(-2), dim=-1)
+        dist_m = torch.sqrt(horizontal_m**2 + cfg.area.altitude_m**2)
+        in_range = dist_m <= self.coverage_m
+        received_W = physics.friis_received_power_W(
+            tx_power_W.unsqueeze(-1),
+            dist_m,
+            wavelength_m=cfg.wpt.wavelength_m,
+            gain_tx_dBi=cfg.wpt.gain_tx_dBi,
+            gain_rx_dBi=cfg.wpt.gain_rx_dBi,
+            path_loss_exponent=cfg.wpt.path_loss_exponent,
+        )
+        harvested_W = physics.harvested_power_W(
+            received_W, sensitivity_W=cfg.wpt.sensitivity_W, saturation_W=cfg.wpt.saturation_W, poly_coeffs_dBm=cfg.wpt.efficiency_poly_dBm
+        ) * in_range
+        self.harvested_J += harvested_W * cfg.slot_s
+
+        # Data arrivals: Bernoulli occurrence, normal volume clipped at zero.
+        traffic = cfg.traffic
+        arrives = torch.rand(self.queue_bits.shape, generator=gen, device=self.device) < traffic.arrival_probability
+        volume = (traffic.volume_mean_bits + traffic.volume_std_bits * torch.randn(self.queue_bits.shape, generator=gen, device=self.device)).clamp_min(0.0)
+        generated = volume * arrives
+        self.queue_bits += generated
+        self.generated_total_bits += generated
+
+        # Uplink (eqs. 3–6, C6): harvest-then-transmit with the harvested power, OFDMA among served BLSs.
+        channel = cfg.channel
+        p_los = physics.los_probability(physics.elevation_angle_deg(cfg.area.altitude_m, dist_m), C=channel.los_C, D=channel.los_D)
+        if channel.fading == "expected":
+            gain = physics.expected_channel_gain(dist_m, p_los, beta0=channel.beta0, path_loss_exponent=channel.path_loss_exponent, nlos_kappa=channel.nlos_kappa)
+        else:
+            is_los = torch.rand(p_los.shape, generator=gen, device=self.device) < p_los
+            gain = physics.large_scale_gain(
+                dist_m, is_los, beta0=channel.beta0, path_loss_exponent=channel.path_loss_exponent, nlos_kappa=channel.nlos_kappa
+            ) * physics.sample_small_scale_power(is_los, rician_K=channel.rician_K, generator=gen)
+        served = in_range & (harvested_W > 0) & (self.queue_bits > 0)
+        bandwidth_Hz = physics.ofdma_bandwidth_Hz(served, channel.bandwidth_Hz)
+        rate_bps = physics.apply_rate_threshold(physics.uplink_rate_bps(bandwidth_Hz, harvested_W, gain, noise_W=channel.noise_W), channel.rate_threshold_bps)
+        collected = physics.collected_bits(rate_bps, self.queue_bits, cfg.slot_s)
+        self.queue_bits = (self.queue_bits - collected).clamp_min(0.0)
+        self.collected_total_bits += collected
+
+        # Energy (section II-D) and fairness (eq. 7).
+        charging_J = physics.charging_energy_J(tx_power_W, cfg.slot_s)
+        propulsion_J = physics.propulsion_energy_J(physics.rotary_wing_power_W(speed_m_s, **self._propulsion), cfg.slot_s)
+        energy_J = physics.uav_energy_J(charging_J, propulsion_J)
+        shares = self.harvested_J if cfg.reward.fairness_over == "energy" else self.collected_total_bits
+        fairness = physics.jain_fairness(shares)
+        data_bits = collected.sum(dim=-1)
+
+        rw = cfg.reward
+        reward = -rw.alpha * energy_J / rw.energy_ref_J + rw.beta * data_bits / rw.data_ref_bits + rw.gamma * fairness + rw.out_of_area_penalty * out_of_area
+
+        self.slot += 1
+        truncated = (self.slot >= cfg.horizon_slots).unsqueeze(-1)
+        return TensorDict(
+            {
+                "observation": self._observation(),
+                "reward": reward.unsqueeze(-1),
+                "done": truncated.clone(),
+                "terminated": torch.zeros_like(truncated),
+                "truncated": truncated,
+                "data_bits": data_bits,
+                "energy_J": energy_J,
+                "energy_propulsion_J": propulsion_J,
+                "energy_charging_J": charging_J,
+                "fairness": fairness,
+                "generated_bits": generated.sum(dim=-1),
+                "tx_power_W": tx_power_W,
+                "out_of_area": out_of_area.float(),
+                "harvested_power_W": harvested_W,
+                "rate_bps": rate_bps,
+                "pending_bits": self.queue_bits.clone(),
+                "collected_bits": collected,
+                "uav_position": new_xy.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------------ observation
+    def _observation(self) -> torch.Tensor:
+        area = self._area_m
+        parts = [
+            self.uav_xy_m / area,
+            (self.sensor_xy_m / area).flatten(-2),
+            (self.queue_bits <= 0).float(),  # f_i = 1 once all of sensor i's data is uploaded
+        ]
+        if self.layout.rich:
+            mean_volume = max(self.config.traffic.volume_mean_bits, 1.0)
+            largest = self.harvested_J.amax(dim=-1, keepdim=True).clamp_min(1e-30)
+            parts += [
+                self.queue_bits / (self.queue_bits + mean_volume),
+                self.harvested_J / largest,
+                (1.0 - self.slot.float() / self.config.horizon_slots).unsqueeze(-1),
+            ]
+        return torch.cat(parts, dim=-1).clamp(0.0, 1.0)

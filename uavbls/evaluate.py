@@ -1,0 +1,134 @@
+"""Re-evaluate a trained run from its folder: ``python -m uavbls.evaluate run_dir=outputs/... [episodes=16 seed=7]``.
+
+Rebuilds the env and agent from the run's ``config.yaml``, loads a checkpoint (``best`` by
+default) with ``weights_only=True``, and evaluates the deterministic policy on held-out episode
+seeds. By default these differ from the seeds ``best.pt`` was selected on, so the estimate is not
+biased by that selection. Writes ``<run_dir>/evaluation/eval_summary.json`` (the same layout as
+training's) and the trajectory plot.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from uavbls.algos import get_algorithm
+from uavbls.builders import make_agent, make_env, resolve_choices, resolve_device
+from uavbls.checkpoint import CheckpointError, load_checkpoint
+from uavbls.config import Config, register_configs
+from uavbls.envs import ConfigError
+from uavbls.evaluation import evaluate
+from uavbls.plots import plot_trajectory
+
+
+@dataclass
+class EvaluateConfig:
+    """Arguments of ``python -m uavbls.evaluate``."""
+
+    run_dir: str = MISSING  # a training run folder (holds config.yaml and checkpoints/)
+    checkpoint: str = "best"  # "best" | "latest" | a path to a .pt file
+    episodes: int = 16  # evaluated in parallel as one batch
+    seed: int | None = None  # episode seed; None = training seed + 2 × eval.seed_offset (held out)
+    device: str = "cpu"
+
+
+ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
+
+
+def load_run_config(run_dir: Path) -> Config:
+    """The typed config a run was trained with (its ``config.yaml``)."""
+    path = run_dir / "config.yaml"
+    if not path.exists():
+        raise ConfigError(f"run_dir={str(run_dir)!r} is invalid: {path} does not exist (is it a uavbls training run folder?)")
+    saved = OmegaConf.load(path)
+    algorithm = get_algorithm(str(saved.algo.name))
+    schema = OmegaConf.structured(Config)
+    schema.algo = OmegaConf.structured(algorithm.config_class)
+    config = OmegaConf.to_object(OmegaConf.merge(schema, saved))
+    assert isinstance(config, Config)
+    return config
+
+
+def checkpoint_path(run_dir: Path, name: str) -> Path:
+    return run_dir / "checkpoints" / f"{name}.pt" if name in ("best", "latest") else Path(name)
+
+
+def check_compatible(run_config: Config, checkpoint: dict[str, Any], path: Path) -> None:
+    """Refuse a checkpoint trained on another environment than the run folder describes."""
+    trained = OmegaConf.create(checkpoint["config_yaml"])
+    here = OmegaConf.structured(run_config.env)
+    for key in ("n_sensors", "observation", "horizon_slots"):
+        if trained.env[key] != here[key]:
+            raise CheckpointError(
+                f"{path} was trained with env.{key}={trained.env[key]!r} but the run config has env.{key}={here[key]!r}; "
+                "evaluate it with the config it was trained with"
+            )
+    for key in ("actor", "tokens", "history"):
+        if trained.model[key] != getattr(run_config.model, key):
+            raise CheckpointError(f"{path} was trained with model.{key}={trained.model[key]!r}, not {getattr(run_config.model, key)!r}")
+
+
+def evaluate_run(args: EvaluateConfig) -> dict[str, Any]:
+    run_dir = Path(args.run_dir)
+    config = load_run_config(run_dir)
+    choices = resolve_choices(config)
+    device = resolve_device(args.device)
+    path = checkpoint_path(run_dir, args.checkpoint)
+    state = load_checkpoint(path, map_location=device)
+    check_compatible(config, state, path)
+    env = make_env(config, choices, batch_size=args.episodes, device=device, seed=config.seed)
+    agent = make_agent(config, choices, env, device)
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError) as error:
+        raise CheckpointError(f"{path} does not fit the networks of {run_dir / 'config.yaml'}: {str(error).splitlines()[0]}") from None
+    seed = args.seed if args.seed is not None else config.seed + 2 * config.eval.seed_offset
+    summary, per_episode, trajectory = evaluate(env, agent.eval_policy, seed=seed)
+    random_summary, _, _ = evaluate(env, None, seed=seed)
+    result = {
+        "algo": config.algo.name,
+        "actor": choices.actor,
+        "replay": choices.replay,
+        "seed": config.seed,
+        "eval_seed": seed,
+        "checkpoint": str(path),
+        "frames": agent.frames,
+        "updates": agent.updates,
+        "device": str(device),
+        "metrics": summary,
+        "random_policy_metrics": random_summary,
+        "per_episode": per_episode,
+        "trajectory": trajectory,
+    }
+    out_dir = run_dir / "evaluation"
+    out_dir.mkdir(exist_ok=True)
+    (out_dir / "eval_summary.json").write_text(json.dumps(result, indent=1))
+    plot_trajectory(trajectory, out_dir / "trajectory.png", title=f"{config.algo.name}: held-out episode (seed {seed})")
+    print(json.dumps({"checkpoint": str(path), "eval_seed": seed, **{k: v for k, v in summary.items() if not k.endswith("_std")}}, indent=1))
+    print(f"Wrote {out_dir / 'eval_summary.json'} and {out_dir / 'trajectory.png'}")
+    return result
+
+
+@hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    register_configs()
+    args = OmegaConf.to_object(cfg)
+    assert isinstance(args, EvaluateConfig)
+    torch.set_grad_enabled(False)
+    try:
+        evaluate_run(args)
+    except (ConfigError, CheckpointError) as error:
+        print(f"Cannot evaluate: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""Deterministic evaluation: one batched rollout of ``episodes`` full episodes on fixed seeds.
+
+The metric names here are the ones logged (``eval/...``), written to ``eval_summary.json`` and
+plotted; all are per-episode totals in SI units unless the name says otherwise.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+# Per-episode metric → how it is reduced over the slots of an episode.
+EPISODE_METRICS = {
+    "episode_reward": "sum",  # Σ_t r[t]: the normalised objective of eq. 8a plus penalties
+    "data_bits": "sum",  # Σ_t D[t], collected data
+    "energy_J": "sum",  # Σ_t E[t], UAV energy
+    "energy_propulsion_J": "sum",
+    "energy_charging_J": "sum",
+    "fairness": "last",  # F[T], Jain's index of the whole episode's harvested energy
+    "generated_bits": "sum",  # data the sensors produced
+    "out_of_area": "sum",  # slots whose move was clipped at the boundary
+}
+
+
+def rollout(env: EnvBase, policy, *, seed: int) -> TensorDictBase:
+    """One full episode per batch row, reproducible from ``seed``; ``policy=None`` acts uniformly at random."""
+    env.set_seed(seed)
+    horizon = env.base_env.config.horizon_slots if hasattr(env, "base_env") else env.config.horizon_slots
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return env.rollout(horizon, policy=policy, break_when_any_done=False)
+
+
+def episode_metrics(trajectory: TensorDictBase) -> dict[str, torch.Tensor]:
+    """Per-episode values (shape [episodes]) of every metric in :data:`EPISODE_METRICS`."""
+    nxt = trajectory["next"]
+    out = {}
+    for key, reduction in EPISODE_METRICS.items():
+        values = nxt["reward"].squeeze(-1) if key == "episode_reward" else nxt[key]
+        out[key] = values.sum(-1) if reduction == "sum" else values[..., -1]
+    return out
+
+
+def summarize(per_episode: dict[str, torch.Tensor], prefix: str = "eval/") -> dict[str, float]:
+    """Mean over episodes under ``prefix``, plus the standard deviation as ``<name>_std``."""
+    summary = {}
+    for key, values in per_episode.items():
+        values = values.double()
+        summary[f"{prefix}{key}"] = values.mean().item()
+        summary[f"{prefix}{key}_std"] = values.std(unbiased=False).item()
+    return summary
+
+
+def trajectory_record(env: EnvBase, trajectory: TensorDictBase, row: int = 0) -> dict[str, Any]:
+    """Everything the trajectory plot needs, for one episode, as plain lists (JSON-ready)."""
+    base = env.base_env if hasattr(env, "base_env") else env
+    nxt = trajectory["next"][row]
+    start = base._start_m.tolist()
+    return {
+        "uav_position_m": [start, *nxt["uav_position"].tolist()],
+        "tx_power_W": nxt["tx_power_W"].tolist(),
+        "sensor_position_m": base.sensor_xy_m[row].tolist(),
+        "collected_bits_per_sensor": nxt["collected_bits"].sum(0).tolist(),
+        "area_m": base._area_m.tolist(),
+        "coverage_m": base.coverage_m,
+        "altitude_m": base.config.area.altitude_m,
+    }
+
+
+def evaluate(env: EnvBase, policy, *, seed: int) -> tuple[dict[str, float], dict[str, list[float]], dict[str, Any]]:
+    """(summary under ``eval/``, per-episode values, trajectory of episode 0)."""
+    trajectory = rollout(env, policy, seed=seed)
+    per_episode = episode_metrics(trajectory)
+    return summarize(per_episode), {k: v.tolist() for k, v in per_episode.items()}, trajectory_record(env, trajectory)

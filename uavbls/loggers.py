@@ -1,0 +1,98 @@
+"""Metric logging: the run folder's ``metrics.jsonl`` always, plus wandb or CSV.
+
+A failing backend never stops training: it warns once and the local log carries on.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+from uavbls.config import LoggerConfig
+
+
+class RunLogger:
+    """One line of JSON per logged step (``{"step": frames, "<namespace>/<name>": value}``)."""
+
+    def __init__(self, cfg: LoggerConfig, run_dir: Path, *, config: dict[str, Any], group: str, name: str, run_id: str | None = None):
+        self.run_dir = run_dir
+        self._jsonl = open(run_dir / "metrics.jsonl", "a", buffering=1)  # line-buffered: a crash loses nothing logged
+        self._csv_file = None
+        self._wandb_run = None
+        self.run_id = run_id
+        if cfg.backend == "csv":
+            path = run_dir / "metrics.csv"
+            new = not path.exists()
+            self._csv_file = open(path, "a", newline="", buffering=1)
+            self._csv = csv.writer(self._csv_file)
+            if new:
+                self._csv.writerow(["step", "metric", "value"])
+        elif cfg.backend == "wandb" and cfg.mode != "disabled":
+            self._wandb_run = self._init_wandb(cfg, config=config, group=group, name=name, run_id=run_id)
+
+    def _init_wandb(self, cfg: LoggerConfig, **kwargs):
+        try:
+            import wandb
+
+            os.environ.setdefault("WANDB_SILENT", "true")
+            run = wandb.init(
+                project=cfg.project,
+                entity=cfg.entity,
+                group=kwargs["group"],
+                name=kwargs["name"],
+                tags=list(cfg.tags),
+                config=kwargs["config"],
+                dir=str(self.run_dir),
+                mode=cfg.mode,
+                id=kwargs["run_id"],
+                resume="allow",
+                settings=wandb.Settings(init_timeout=cfg.init_timeout_s, console="off"),
+            )
+            self.run_id = run.id
+            return run
+        except Exception as error:  # any wandb failure (no network, no key, bad entity): keep training
+            warnings.warn(f"wandb could not start ({type(error).__name__}: {error}); continuing with the local metrics log only", RuntimeWarning, stacklevel=2)
+            return None
+
+    def log(self, metrics: dict[str, float], step: int) -> None:
+        clean = {key: float(value) for key, value in metrics.items()}
+        self._jsonl.write(json.dumps({"step": step, **{k: (v if math.isfinite(v) else str(v)) for k, v in clean.items()}}) + "\n")
+        if self._csv_file is not None:
+            self._csv.writerows([step, key, value] for key, value in clean.items())
+        if self._wandb_run is not None:
+            try:
+                self._wandb_run.log(clean, step=step)
+            except Exception as error:
+                warnings.warn(f"wandb.log failed ({error}); continuing with the local metrics log only", RuntimeWarning, stacklevel=2)
+                self._wandb_run = None
+
+    def log_image(self, key: str, path: Path, step: int) -> None:
+        if self._wandb_run is None:
+            return
+        import wandb
+
+        try:
+            self._wandb_run.log({key: wandb.Image(str(path))}, step=step)
+        except Exception as error:
+            warnings.warn(f"wandb image upload failed ({error})", RuntimeWarning, stacklevel=2)
+
+    def close(self) -> None:
+        self._jsonl.close()
+        if self._csv_file is not None:
+            self._csv_file.close()
+        if self._wandb_run is not None:
+            self._wandb_run.finish()
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
+    """The records of a run's ``metrics.jsonl`` in order."""
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.exists():
+        return []
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]

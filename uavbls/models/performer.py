@@ -1,0 +1,273 @@
+"""FAVOR+ attention and a small Performer encoder.
+
+Implements the positive orthogonal random features (FAVOR+) of Choromanski et al.,
+"Rethinking Attention with Performers" (ICLR 2021), written from the paper's equations:
+
+* softmax kernel  SM(x, y) = exp(x . y)
+* positive random features  phi(x) = exp(-|x|^2 / 2) / sqrt(m) * [exp(w_1 . x), ..., exp(w_m . x)]
+  with w_j ~ N(0, I_d), so that E[phi(x) . phi(y)] = SM(x, y)
+* orthogonal random features (ORF): the w_j are made exactly orthogonal within blocks of d rows,
+  which keeps each w_j marginally Gaussian but lowers the estimator's variance
+* bidirectional attention  Attention(Q, K, V) = D^-1 phi(Q) (phi(K)^T V),
+  D = diag(phi(Q) (phi(K)^T 1)), computed in O(seq * m * d) time and memory.
+
+Exact softmax attention needs exp(q . k / sqrt(d)); we get it by feeding q * d^-1/4 and
+k * d^-1/4 to the features (done inside :func:`favor_attention`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+__all__ = [
+    "MultiHeadAttention",
+    "PerformerEncoder",
+    "favor_attention",
+    "orthogonal_gaussian_projection",
+    "positive_random_features",
+    "redraw_favor_features",
+]
+
+_KERNELS = ("favor", "softmax")
+
+
+def orthogonal_gaussian_projection(
+    n_features: int,
+    dim: int,
+    *,
+    generator: torch.Generator | None = None,
+    device: torch.device | str | None = None,
+    dtype: torch.dtype | None = None,
+) -> Tensor:
+    """Draw an ORF projection matrix of shape ``(n_features, dim)``.
+
+    Rows come in blocks of ``dim`` exactly orthonormal rows (QR of a Gaussian block, the last
+    block truncated); each row is then rescaled by the norm of an independent ``N(0, I_dim)``
+    vector so that every row has the length distribution (chi with ``dim`` d.o.f.) of a Gaussian
+    vector, which is what keeps the softmax-kernel estimator unbiased.
+
+    Sampling happens on the generator's device (CPU when no generator is given and no device),
+    in float64 for an accurate QR, and the result is moved to ``device``/``dtype``.
+    """
+    if n_features < 1 or dim < 1:
+        raise ValueError(f"n_features and dim must be >= 1, got n_features={n_features}, dim={dim}")
+    if generator is not None:
+        sample_device = generator.device
+    else:
+        sample_device = torch.device(device) if device is not None else torch.device("cpu")
+    n_blocks = math.ceil(n_features / dim)
+    gauss = torch.randn(n_blocks, dim, dim, generator=generator, device=sample_device, dtype=torch.float64)
+    q, r = torch.linalg.qr(gauss)
+    # QR alone is not Haar-distributed: fixing the signs by diag(R) makes it so (Mezzadri 2007),
+    # so the orthogonal rows are marginally uniform on the sphere like normalised Gaussians.
+    q = q * torch.sign(torch.diagonal(r, dim1=-2, dim2=-1)).unsqueeze(-2)
+    # Columns of q are orthonormal; transpose so rows are, then stack the blocks.
+    rows = q.transpose(-2, -1).reshape(n_blocks * dim, dim)[:n_features]
+    norms = torch.randn(n_features, dim, generator=generator, device=sample_device, dtype=torch.float64).norm(
+        dim=-1, keepdim=True
+    )
+    out = rows * norms
+    return out.to(
+        device=device if device is not None else sample_device,
+        dtype=dtype or torch.get_default_dtype(),
+    )
+
+
+def positive_random_features(x: Tensor, projection: Tensor, *, is_query: bool, eps: float = 1e-6) -> Tensor:
+    """Positive random features of the softmax kernel ``exp(x . y)``.
+
+    ``x``: (..., seq, dim), used as given (no d^-1/4 scaling here); ``projection``: (m, dim).
+    Returns (..., seq, m) with ``phi(x) = (exp(w . x - |x|^2/2 - c) + eps) / sqrt(m)``.
+
+    The stabiliser ``c`` is the max of the exponent, per row for queries and over the whole
+    sequence (and all features) of each leading index for keys. Both only rescale phi(Q) by a
+    per-query constant and phi(K) by one constant, which cancel in the normalised attention
+    D^-1 phi(Q)(phi(K)^T V); hence the features no longer estimate the *unnormalised* kernel.
+    ``c`` is detached because it is a constant of the normalised output.
+    """
+    m = projection.shape[0]
+    exponent = x @ projection.transpose(-2, -1).to(x.dtype)  # (..., seq, m)
+    exponent = exponent - 0.5 * (x * x).sum(dim=-1, keepdim=True)
+    # Queries: one constant per row (cancels in D^-1). Keys: one constant for the whole sequence
+    # of each leading index (cancels between numerator and denominator).
+    reduce_dims = (-1,) if is_query else (-2, -1)
+    stab = exponent.detach().amax(dim=reduce_dims, keepdim=True)
+    # exp(a - c) / sqrt(m) == exp(a - c - log(m)/2). Subtracting in place (subtraction's backward
+    # needs neither operand) saves two (..., seq, m) temporaries; c first, on its own, so the max
+    # entry becomes exactly 0 even when |a| is huge. eps keeps every feature strictly positive
+    # where exp underflows.
+    exponent.sub_(stab).sub_(0.5 * math.log(m))
+    return torch.exp(exponent) + eps / math.sqrt(m)
+
+
+def favor_attention(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, *, eps: float = 1e-6) -> Tensor:
+    """Bidirectional FAVOR+ attention, linear in sequence length.
+
+    ``q``, ``k``: (..., heads, seq, head_dim); ``v``: (..., heads, seq, dv);
+    ``projection``: (m, head_dim), shared by all heads; ``eps`` as in
+    :func:`positive_random_features`. Approximates
+    ``softmax(q k^T / sqrt(head_dim)) v`` as ``D^-1 phi(Q) (phi(K)^T V)`` without ever forming a
+    seq x seq matrix.
+    """
+    scale = q.shape[-1] ** -0.25  # split 1/sqrt(d) symmetrically between q and k
+    q_feat = positive_random_features(q * scale, projection, is_query=True, eps=eps)
+    k_feat = positive_random_features(k * scale, projection, is_query=False, eps=eps)
+    # Appending a ones column to V yields numerator phi(Q)(phi(K)^T V) and denominator
+    # phi(Q)(phi(K)^T 1) from the same two matmuls, with no extra (..., seq, m) tensor.
+    v1 = torch.cat([v, torch.ones_like(v[..., :1])], dim=-1)
+    kv1 = k_feat.transpose(-2, -1) @ v1  # (..., m, dv + 1)
+    out1 = q_feat @ kv1  # (..., seq_q, dv + 1)
+    numerator, denominator = out1[..., :-1], out1[..., -1:]
+    # With eps > 0 features are >= eps/sqrt(m), so this is positive in exact arithmetic; the clamp
+    # guards eps = 0 and underflow in low precision.
+    tiny = torch.finfo(denominator.dtype).tiny
+    return numerator / denominator.clamp_min(tiny)
+
+
+class MultiHeadAttention(nn.Module):
+    """Multi-head self-attention with FAVOR+ (``kernel="favor"``) or exact softmax attention.
+
+    Input and output: (..., seq, d_model) with any number of leading dims (including none).
+    With ``kernel="favor"`` the random projection is the persistent buffer ``projection``
+    of shape (n_features, head_dim), shared across heads.
+    """
+
+    projection: Tensor | None
+
+    def __init__(self, d_model: int, n_heads: int, *, kernel: str = "favor", n_features: int = 64):
+        super().__init__()
+        if kernel not in _KERNELS:
+            raise ValueError(f"kernel must be one of {_KERNELS}, got kernel={kernel!r}")
+        if n_heads < 1 or d_model < 1:
+            raise ValueError(f"d_model and n_heads must be >= 1, got {d_model=}, {n_heads=}")
+        if d_model % n_heads != 0:
+            raise ValueError(f"d_model must be divisible by n_heads, got d_model={d_model}, n_heads={n_heads}")
+        if n_features < 1:
+            raise ValueError(f"n_features must be >= 1, got n_features={n_features}")
+        self.d_model = d_model
+        self.n_heads = n_heads
+        self.head_dim = d_model // n_heads
+        self.kernel = kernel
+        self.n_features = n_features
+        self.qkv = nn.Linear(d_model, 3 * d_model)
+        self.out = nn.Linear(d_model, d_model)
+        if kernel == "favor":
+            self.register_buffer("projection", orthogonal_gaussian_projection(n_features, self.head_dim))
+        else:
+            self.register_buffer("projection", None)
+
+    @torch.no_grad()
+    def redraw_features(self, generator: torch.Generator | None = None) -> None:
+        """Draw a fresh projection and write it into the existing buffer in place.
+
+        In place (``copy_``) rather than reassignment because other modules (e.g. a loss
+        module's or a collector's copy of the policy) may share this very storage and must
+        keep seeing the same features.
+        """
+        if self.projection is None:
+            raise RuntimeError("redraw_features needs kernel='favor', this module uses 'softmax'")
+        new = orthogonal_gaussian_projection(
+            self.n_features,
+            self.head_dim,
+            generator=generator,
+            device=self.projection.device,
+            dtype=self.projection.dtype,
+        )
+        self.projection.copy_(new)
+
+    def forward(self, x: Tensor) -> Tensor:
+        *lead, seq, d_model = x.shape
+        if d_model != self.d_model:
+            raise ValueError(f"expected last dim d_model={self.d_model}, got {d_model}")
+        # Fold all leading dims into one batch dim so both kernels see (B, H, S, hd); an explicit
+        # size (not -1) keeps empty batches working.
+        batch = math.prod(lead)
+        qkv = self.qkv(x.reshape(batch, seq, d_model))
+        qkv = qkv.view(batch, seq, 3, self.n_heads, self.head_dim).permute(2, 0, 3, 1, 4)
+        q, k, v = qkv.unbind(0)
+        if self.projection is not None:
+            attn = favor_attention(q, k, v, self.projection)
+        else:
+            attn = F.scaled_dot_product_attention(q, k, v)
+        attn = attn.transpose(1, 2).reshape(batch, seq, d_model)
+        return self.out(attn).reshape(*lead, seq, d_model)
+
+    def extra_repr(self) -> str:
+        extra = f", n_features={self.n_features}" if self.kernel == "favor" else ""
+        return f"d_model={self.d_model}, n_heads={self.n_heads}, kernel={self.kernel!r}{extra}"
+
+
+class _Block(nn.Module):
+    """Pre-LayerNorm transformer block: x + Attn(LN(x)), then x + FFN(LN(x))."""
+
+    def __init__(self, d_model: int, n_heads: int, kernel: str, n_features: int, ffn_mult: int):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(d_model)
+        self.attn = MultiHeadAttention(d_model, n_heads, kernel=kernel, n_features=n_features)
+        self.norm2 = nn.LayerNorm(d_model)
+        self.ffn = nn.Sequential(
+            nn.Linear(d_model, ffn_mult * d_model),
+            nn.GELU(),
+            nn.Linear(ffn_mult * d_model, d_model),
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = x + self.attn(self.norm1(x))
+        return x + self.ffn(self.norm2(x))
+
+
+class PerformerEncoder(nn.Module):
+    """Set/sequence encoder: tokens (..., seq, token_dim) -> pooled features (..., d_model).
+
+    Linear token embedding, ``n_layers`` pre-LN attention blocks, final LayerNorm, mean over
+    tokens. Leading batch dims are arbitrary (none, (B,), (T, B), ...).
+    """
+
+    def __init__(
+        self,
+        token_dim: int,
+        d_model: int = 64,
+        n_heads: int = 4,
+        n_layers: int = 1,
+        *,
+        kernel: str = "favor",
+        n_features: int = 64,
+        ffn_mult: int = 2,
+    ):
+        super().__init__()
+        if token_dim < 1:
+            raise ValueError(f"token_dim must be >= 1, got token_dim={token_dim}")
+        if n_layers < 0:
+            raise ValueError(f"n_layers must be >= 0, got n_layers={n_layers}")
+        if ffn_mult < 1:
+            raise ValueError(f"ffn_mult must be >= 1, got ffn_mult={ffn_mult}")
+        self.token_dim = token_dim
+        self.out_features = d_model
+        self.embed = nn.Linear(token_dim, d_model)
+        self.blocks = nn.ModuleList(_Block(d_model, n_heads, kernel, n_features, ffn_mult) for _ in range(n_layers))
+        self.norm = nn.LayerNorm(d_model)
+
+    def forward(self, tokens: Tensor) -> Tensor:
+        if tokens.dim() < 2 or tokens.shape[-1] != self.token_dim:
+            raise ValueError(f"expected tokens of shape (..., seq, {self.token_dim}), got {tuple(tokens.shape)}")
+        x = self.embed(tokens)
+        for block in self.blocks:
+            x = block(x)
+        return self.norm(x).mean(dim=-2)
+
+
+def redraw_favor_features(module: nn.Module, generator: torch.Generator | None = None) -> int:
+    """Redraw, in place, the projection of every FAVOR+ attention inside ``module``.
+
+    Softmax-kernel attentions are skipped. Returns the number of modules redrawn.
+    """
+    count = 0
+    for sub in module.modules():
+        if isinstance(sub, MultiHeadAttention) and sub.kernel == "favor":
+            sub.redraw_features(generator)
+            count += 1
+    return count

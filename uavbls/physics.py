@@ -1,0 +1,197 @@
+"""The paper's system model (section II) as pure, batched torch functions in SI units.
+
+Every function broadcasts over leading dimensions (environments, sensors) and has no state.
+Equation numbers follow the order of the equations in the paper's LaTeX source
+(``docs/model.md`` lists them next to each function); "inline" marks formulas the paper gives
+in running text. Powers are in W, distances in m, angles in degrees, rates in bit/s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+SPEED_OF_LIGHT_M_S = 299_792_458.0
+
+
+def db_to_linear(value_dB: float | Tensor) -> float | Tensor:
+    """Power ratio from decibels: 10^(x/10) [dB → linear]."""
+    if isinstance(value_dB, Tensor):
+        return torch.pow(10.0, value_dB / 10.0)
+    return 10.0 ** (value_dB / 10.0)
+
+
+def dbm_to_watt(power_dBm: float | Tensor) -> float | Tensor:
+    """Power from dBm: 10^(x/10) mW [dBm → W]."""
+    if isinstance(power_dBm, Tensor):
+        return torch.pow(10.0, power_dBm / 10.0) * 1e-3
+    return 10.0 ** (power_dBm / 10.0) * 1e-3
+
+
+def watt_to_dbm(power_W: Tensor) -> Tensor:
+    """Power in dBm: 10 log10(P / 1 mW) [W → dBm]; −inf for zero power."""
+    return 10.0 * torch.log10(power_W / 1e-3)
+
+
+def wavelength_m(carrier_Hz: float) -> float:
+    """Carrier wavelength λ = c / f [Hz → m]."""
+    return SPEED_OF_LIGHT_M_S / carrier_Hz
+
+
+def distance_m(uav_xyz_m: Tensor, sensor_xyz_m: Tensor) -> Tensor:
+    """UAV–sensor distance d_i (section II-A) [m]; (..., 3) and (..., N, 3) → (..., N)."""
+    return torch.linalg.vector_norm(sensor_xyz_m - uav_xyz_m.unsqueeze(-2), dim=-1)
+
+
+def friis_received_power_W(
+    tx_power_W: Tensor,
+    distance_m: Tensor,
+    *,
+    wavelength_m: float,
+    gain_tx_dBi: float = 0.0,
+    gain_rx_dBi: float = 0.0,
+    path_loss_exponent: float = 2.0,
+) -> Tensor:
+    """Received RF power P^r = P_w G_T G_R λ² / ((4π)² d^α) (eq. 1) [W]."""
+    gains = db_to_linear(gain_tx_dBi + gain_rx_dBi)
+    return tx_power_W * gains * wavelength_m**2 / ((4.0 * math.pi) ** 2 * distance_m**path_loss_exponent)
+
+
+def rectifier_efficiency(received_power_W: Tensor, poly_coeffs_dBm: Sequence[float]) -> Tensor:
+    """Rectifier efficiency η(P^r) = Σ_k c_k x^k with x = P^r in dBm (eq. 2's η(·)) [dimensionless]."""
+    x = watt_to_dbm(received_power_W.clamp_min(1e-30))
+    efficiency = torch.zeros_like(x)
+    for coeff in reversed(poly_coeffs_dBm):  # Horner's rule
+        efficiency = efficiency * x + coeff
+    return efficiency
+
+
+def harvested_power_W(
+    received_power_W: Tensor,
+    *,
+    sensitivity_W: float,
+    saturation_W: float,
+    poly_coeffs_dBm: Sequence[float],
+) -> Tensor:
+    """Non-linear rectifier output P^H: 0 below P_min, η(P^r)P^r up to P_max, then saturated (eq. 2) [W]."""
+    clipped = received_power_W.clamp(max=saturation_W)
+    harvested = rectifier_efficiency(clipped, poly_coeffs_dBm) * clipped
+    return torch.where(received_power_W >= sensitivity_W, harvested, torch.zeros_like(harvested))
+
+
+def elevation_angle_deg(altitude_m: float | Tensor, distance_m: Tensor) -> Tensor:
+    """Elevation angle θ = (180/π) asin(z / d) (text of eq. 4) [deg]."""
+    return torch.rad2deg(torch.asin((altitude_m / distance_m).clamp(max=1.0)))
+
+
+def los_probability(elevation_deg: Tensor, *, C: float, D: float) -> Tensor:
+    """Probability of a line-of-sight link P_LoS = 1 / (1 + C exp(−D(θ − C))) (eq. 4) [probability]."""
+    return torch.sigmoid(D * (elevation_deg - C) - math.log(C))
+
+
+def large_scale_gain(
+    distance_m: Tensor, is_los: Tensor, *, beta0: float, path_loss_exponent: float, nlos_kappa: float
+) -> Tensor:
+    """Large-scale channel gain β_i = β0 d^−α (LoS) or κ β0 d^−α (NLoS) (eq. 3) [linear power gain]."""
+    los_gain = beta0 * distance_m ** (-path_loss_exponent)
+    return torch.where(is_los, los_gain, nlos_kappa * los_gain)
+
+
+def expected_channel_gain(
+    distance_m: Tensor,
+    los_prob: Tensor,
+    *,
+    beta0: float,
+    path_loss_exponent: float,
+    nlos_kappa: float,
+) -> Tensor:
+    """Expected channel power gain E|h|² = (P_LoS + P_NLoS κ) β0 d^−α (eq. 5) [linear power gain]."""
+    return (los_prob + (1.0 - los_prob) * nlos_kappa) * beta0 * distance_m ** (-path_loss_exponent)
+
+
+def sample_small_scale_power(
+    is_los: Tensor, *, rician_K: float, generator: torch.Generator | None = None
+) -> Tensor:
+    """Small-scale fading power |h̃|² with E = 1: Rician(K) for LoS, Rayleigh for NLoS (section II-C) [linear]."""
+    shape, device = is_los.shape, is_los.device
+    real = torch.randn(shape, generator=generator, device=device)
+    imag = torch.randn(shape, generator=generator, device=device)
+    # Rician: deterministic LoS component of power K/(K+1) plus scattered power 1/(K+1).
+    los_amp = math.sqrt(rician_K / (rician_K + 1.0))
+    scatter = math.sqrt(0.5 / (rician_K + 1.0))
+    rician = (los_amp + scatter * real) ** 2 + (scatter * imag) ** 2
+    rayleigh = 0.5 * (real**2 + imag**2)
+    return torch.where(is_los, rician, rayleigh)
+
+
+def ofdma_bandwidth_Hz(served: Tensor, total_bandwidth_Hz: float) -> Tensor:
+    """Equal OFDMA split B_i = B / |served| among the served sensors, 0 for the others (eq. 6's B_i) [Hz]."""
+    n_served = served.sum(dim=-1, keepdim=True).clamp_min(1)
+    return torch.where(served, total_bandwidth_Hz / n_served, torch.zeros_like(served, dtype=torch.float32))
+
+
+def uplink_rate_bps(
+    bandwidth_Hz: Tensor, tx_power_W: Tensor, channel_gain: Tensor, *, noise_W: float
+) -> Tensor:
+    """Achievable uplink rate R_i = B_i log2(1 + P^H |h|² / σ²) (eq. 6) [bit/s]."""
+    return bandwidth_Hz * torch.log2(1.0 + tx_power_W * channel_gain / noise_W)
+
+
+def apply_rate_threshold(rate_bps: Tensor, threshold_bps: float) -> Tensor:
+    """Minimum-rate constraint C6: a link below R_th carries nothing (eq. 8g) [bit/s]."""
+    return torch.where(rate_bps >= threshold_bps, rate_bps, torch.zeros_like(rate_bps))
+
+
+def rotary_wing_power_W(
+    speed_m_s: Tensor,
+    *,
+    blade_profile_W: float,
+    induced_W: float,
+    tip_speed_m_s: float,
+    induced_velocity_m_s: float,
+    fuselage_drag_ratio: float,
+    air_density_kg_m3: float,
+    rotor_solidity: float,
+    rotor_disc_area_m2: float,
+) -> Tensor:
+    """Rotary-wing propulsion power P(V) of Zeng, Xu & Zhang (TWC 2019, eq. 12) (section II-D, inline) [W]."""
+    v2 = speed_m_s**2
+    v0_2 = induced_velocity_m_s**2
+    blade = blade_profile_W * (1.0 + 3.0 * v2 / tip_speed_m_s**2)
+    induced = induced_W * torch.sqrt(torch.sqrt(1.0 + v2**2 / (4.0 * v0_2**2)) - v2 / (2.0 * v0_2))
+    parasite = 0.5 * fuselage_drag_ratio * air_density_kg_m3 * rotor_solidity * rotor_disc_area_m2 * speed_m_s**3
+    return blade + induced + parasite
+
+
+def charging_energy_J(tx_power_W: Tensor, slot_s: float) -> Tensor:
+    """WPT energy spent by the UAV E^C = P_w t_d (section II-D, inline) [J]."""
+    return tx_power_W * slot_s
+
+
+def propulsion_energy_J(propulsion_power_W: Tensor, slot_s: float) -> Tensor:
+    """Propulsion energy of one slot E^P = P(V) t_d at constant speed V (section II-D, inline) [J]."""
+    return propulsion_power_W * slot_s
+
+
+def uav_energy_J(charging_J: Tensor, propulsion_J: Tensor) -> Tensor:
+    """Total UAV energy of a slot E = E^C + E^P (section II-D, inline) [J]."""
+    return charging_J + propulsion_J
+
+
+def collected_bits(rate_bps: Tensor, queue_bits: Tensor, slot_s: float) -> Tensor:
+    """Bits uploaded in a slot: min(queue, R_i t_d), the per-sensor term of D[t] (section II-C, inline) [bit]."""
+    return torch.minimum(queue_bits, rate_bps * slot_s)
+
+
+def jain_fairness(amounts: Tensor) -> Tensor:
+    """Jain's index (Σx)² / (N Σx²) over the last dim, 0 when every x is 0 (eq. 7) [dimensionless]."""
+    # Scale by the largest share first: harvested energies are µJ and their squares would underflow.
+    largest = amounts.amax(dim=-1, keepdim=True)
+    shares = amounts / largest.clamp_min(torch.finfo(amounts.dtype).tiny)
+    squares = (shares**2).sum(dim=-1)
+    index = shares.sum(dim=-1) ** 2 / (amounts.shape[-1] * squares.clamp_min(1.0))
+    # 0/0 (nothing delivered yet) is defined as 0: nobody has been served, so no fairness is earned.
+    return torch.where(largest.squeeze(-1) > 0, index, torch.zeros_like(index))

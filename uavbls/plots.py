@@ -1,0 +1,82 @@
+"""Figures of a run: the training curve and one evaluation trajectory."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display on servers
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.collections import LineCollection
+
+CURVE_PANELS = (
+    ("train/episode_reward", "eval/episode_reward", "episode reward"),
+    ("eval/data_bits", None, "data collected per episode [bit]"),
+    ("eval/energy_J", None, "UAV energy per episode [J]"),
+    ("eval/fairness", None, "Jain fairness at episode end"),
+)
+
+
+def _series(records: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray]:
+    points = [(r["step"], r[key]) for r in records if isinstance(r.get(key), (int, float))]
+    if not points:
+        return np.empty(0), np.empty(0)
+    steps, values = zip(*points)
+    return np.asarray(steps), np.asarray(values)
+
+
+def plot_training_curve(records: list[dict[str, Any]], path: Path, title: str = "") -> Path:
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for ax, (key, second, label) in zip(axes.flat, CURVE_PANELS):
+        for name, style in ((key, "-"), (second, "o-")):
+            if name is None:
+                continue
+            steps, values = _series(records, name)
+            if len(steps):
+                ax.plot(steps, values, "." if name.startswith("train/") else style, label=name, markersize=3, alpha=0.5 if name.startswith("train/") else 1.0)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        if second is not None:
+            ax.legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("environment steps")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_trajectory(trajectory: dict[str, Any], path: Path, title: str = "") -> Path:
+    """UAV path over the sensor map, coloured by transmit power; sensors sized by collected data."""
+    positions = np.asarray(trajectory["uav_position_m"])
+    power = np.asarray(trajectory["tx_power_W"])
+    sensors = np.asarray(trajectory["sensor_position_m"])
+    collected = np.asarray(trajectory["collected_bits_per_sensor"])
+    area_x, area_y = trajectory["area_m"]
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    segments = np.stack([positions[:-1], positions[1:]], axis=1)
+    lines = LineCollection(segments, cmap="plasma", linewidths=2)
+    lines.set_array(power)
+    ax.add_collection(lines)
+    fig.colorbar(lines, ax=ax, label="UAV transmit power [W]")
+    sizes = 20 + 380 * collected / max(collected.max(), 1.0)
+    ax.scatter(sensors[:, 0], sensors[:, 1], s=sizes, c="tab:green", alpha=0.6, edgecolors="k", label="BLS (size ∝ data collected)")
+    ax.plot(*positions[0], "k^", markersize=10, label="start")
+    ax.plot(*positions[-1], "ks", markersize=8, label="end")
+    horizontal = float(np.sqrt(max(trajectory["coverage_m"] ** 2 - trajectory["altitude_m"] ** 2, 0.0)))
+    ax.add_patch(plt.Circle(positions[-1], horizontal, fill=False, ls="--", color="gray", label="coverage at end"))
+    ax.set_xlim(0, area_x)
+    ax.set_ylim(0, area_y)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(title or f"data {collected.sum() / 1e6:.1f} Mbit")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
