@@ -110,3 +110,15 @@ def test_state_dict_round_trip_restores_policy_and_counters(compose_config):
     assert (fresh.frames, fresh.updates) == (agent.frames, agent.updates)
     for a, b in zip(agent.actor.parameters(), fresh.actor.parameters()):
         torch.testing.assert_close(a, b)
+
+
+@pytest.mark.parametrize(("extra", "frames"), [(("model.actor=mlp",), 1), (("model.tokens=sensors",), 1), (("model.history=4",), 4)])
+def test_memory_per_stored_transition_fits_a_million_transitions_in_a_few_gb(compose_config, extra, frames):
+    config, _, env, agent = build(compose_config, "sac_pp", "env.n_sensors=20", *extra)
+    collect(config, env, agent, batches=1)
+    storage = agent.buffer.storage
+    bytes_per_transition = sum(t.element_size() * t[0].numel() for t in storage._storage.values(True, True))
+    obs = env.base_env.layout.size
+    # float32 obs, next obs, action, reward; two bool flags; the int64 index TorchRL stores
+    assert bytes_per_transition == 4 * (2 * frames * obs + 3 + 1) + 2 + 8
+    assert bytes_per_transition * 1e6 < 2.5e9

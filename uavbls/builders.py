@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import random
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, RewardSum, TransformedEnv
 
@@ -18,6 +20,19 @@ from uavbls.algos import Algorithm, OffPolicyAlgorithm, get_algorithm
 from uavbls.config import Config
 from uavbls.envs import ConfigError, UavBlsEnv
 from uavbls.models.networks import history_length
+
+
+def load_run_config(run_dir: Path) -> DictConfig:
+    """The config a run was trained with (its ``config.yaml``), typed by the schemas again."""
+    path = Path(run_dir) / "config.yaml"
+    if not path.exists():
+        raise ConfigError(f"run_dir={str(run_dir)!r} is invalid: {path} does not exist (is it a uavbls training run folder?)")
+    saved = OmegaConf.load(path)
+    schema = OmegaConf.structured(Config)
+    schema.algo = OmegaConf.structured(get_algorithm(str(saved.algo.name)).config_class)
+    merged = OmegaConf.merge(schema, saved)
+    assert isinstance(merged, DictConfig)
+    return merged
 
 
 def resolve_device(name: str) -> torch.device:
@@ -75,11 +90,7 @@ def make_agent(config: Config, choices: Choices, env: TransformedEnv, device: to
 
 
 def make_collector(config: Config, env: TransformedEnv, agent: Algorithm, device: torch.device) -> Collector:
-    algo, n_envs = config.algo, config.train.n_envs
-    if algo.frames_per_batch % n_envs != 0:
-        raise ConfigError(
-            f"algo.frames_per_batch={algo.frames_per_batch} is invalid: must be a multiple of train.n_envs={n_envs}"
-        )
+    algo = config.algo
     remaining = config.train.total_frames - agent.frames
     return Collector(
         env,
@@ -88,4 +99,5 @@ def make_collector(config: Config, env: TransformedEnv, agent: Algorithm, device
         total_frames=max(remaining, algo.frames_per_batch),
         init_random_frames=max(0, getattr(algo, "init_random_frames", 0) - agent.frames),
         device=device,
+        auto_register_policy_transforms=False,  # the env already carries every transform the policy needs
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +34,74 @@ def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dic
     try:
         state = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as error:
+        code = next((line.strip() for line in str(error).splitlines() if "GLOBAL" in line), None)
+        if code is None:
+            raise CheckpointError(f"{path} is not a readable checkpoint (corrupt, truncated, or not a torch tensor file)") from None
         raise CheckpointError(
-            f"{path} was refused: it holds objects other than tensors and plain containers "
-            f"(possibly code), which weights_only loading does not run ({str(error).splitlines()[0]})"
+            f"{path} was refused: it references code ({code}); checkpoints may hold only tensors and plain "
+            "containers, and nothing from this file was run"
         ) from None
     except (RuntimeError, EOFError, OSError) as error:
         raise CheckpointError(f"{path} is not a readable checkpoint: {str(error).splitlines()[0]}") from None
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path} is not a uavbls checkpoint (format_version {FORMAT_VERSION} expected)")
     return state
+
+
+def rng_state(env_generator: torch.Generator) -> dict[str, Any]:
+    """Every random stream a training run draws from, as tensors (safe to load with weights_only)."""
+    import numpy as np
+
+    _, keys, pos, has_gauss, cached = np.random.get_state()
+    state: dict[str, Any] = {
+        "torch": torch.get_rng_state(),
+        "numpy_keys": torch.from_numpy(keys.astype(np.int64)),
+        "numpy_pos": int(pos),
+        "numpy_has_gauss": int(has_gauss),
+        "numpy_cached_gaussian": float(cached),
+        "env": env_generator.get_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng_state(state: dict[str, Any], env_generator: torch.Generator) -> None:
+    import numpy as np
+
+    torch.set_rng_state(state["torch"])
+    keys = state["numpy_keys"].numpy().astype(np.uint32)
+    np.random.set_state(("MT19937", keys, state["numpy_pos"], state["numpy_has_gauss"], state["numpy_cached_gaussian"]))
+    env_generator.set_state(state["env"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_replay(buffer, directory: Path) -> None:
+    """Dump the buffer's storage, sampler (PER priorities) and writer with TorchRL's memmap+JSON
+    format, swapping the directory in whole so a crash never leaves a half-written copy."""
+    directory = Path(directory)
+    tmp = directory.with_name(f".{directory.name}.tmp")
+    old = directory.with_name(f".{directory.name}.old")
+    for leftover in (tmp, old):
+        if leftover.exists():
+            shutil.rmtree(leftover)
+    for part in ("storage", "sampler", "writer"):
+        (tmp / part).mkdir(parents=True)
+        getattr(buffer, part).dumps(tmp / part)
+    if directory.exists():
+        os.replace(directory, old)
+    os.replace(tmp, directory)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def load_replay(buffer, directory: Path) -> None:
+    """Inverse of :func:`save_replay`. Reads memmaps and JSON only: TorchRL's whole-buffer
+    ``loads`` also unpickles a file, which a shared checkpoint must never be trusted with."""
+    directory = Path(directory)
+    try:
+        for part in ("storage", "sampler", "writer"):
+            getattr(buffer, part).loads(directory / part)
+    except (OSError, ValueError, KeyError, RuntimeError) as error:
+        raise CheckpointError(f"the replay buffer in {directory} cannot be restored: {str(error).splitlines()[0]}") from None

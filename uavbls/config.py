@@ -31,10 +31,10 @@ class ModelConfig:
     # UAV token, which makes the actor independent of the number of sensors.
     tokens: str = "temporal"
     history: int = 4  # K, observations per temporal token sequence (also fed to the critic)
-    d_model: int = 64  # attention width
-    n_heads: int = 4
+    d_model: int = 32  # attention width (small: the tokens are few and the update must stay cheap on CPU)
+    n_heads: int = 2
     n_layers: int = 1
-    n_features: int = 64  # FAVOR+ random features per head
+    n_features: int = 32  # FAVOR+ random features per head
     attention: str = "favor"  # "favor" (linear, FAVOR+) | "softmax" (exact attention)
     redraw_every: int = 1000  # redraw FAVOR+ features every N gradient updates (0 = never)
 
@@ -102,6 +102,9 @@ class TrainConfig:
     checkpoint_every_frames: int = 10_000  # latest.pt cadence (also written at the end)
     progress: bool = True  # tqdm progress bar
     plots: bool = True  # training-curve and trajectory PNGs at the end
+    # Also checkpoint the replay buffer (content and PER priorities), so that resume=<run_dir>
+    # continues exactly; costs disk ≈ bytes per transition × buffer size (docs/reliability.md).
+    checkpoint_replay: bool = True
 
     def __post_init__(self) -> None:
         for name in ("total_frames", "n_envs", "eval_every_frames", "checkpoint_every_frames"):
@@ -134,6 +137,7 @@ class Config:
     device: str = "auto"  # "auto" (CUDA when available) | "cpu" | "cuda" | "cuda:N"
     threads: int | None = None  # torch intra-op threads; None keeps torch's default
     run_name: str | None = None  # wandb run name; None = "<algo>-s<seed>"
+    resume: str | None = None  # a run folder to continue from its checkpoints/latest.pt
 
     def __post_init__(self) -> None:
         require(
@@ -144,6 +148,22 @@ class Config:
         )
         if self.threads is not None:
             require(self.threads >= 1, "threads", self.threads, "must be an integer >= 1 or null")
+        # Cross-group consistency (each group checked its own ranges already).
+        algo = self.algo
+        if hasattr(algo, "frames_per_batch"):
+            require(
+                algo.frames_per_batch % self.train.n_envs == 0,
+                "algo.frames_per_batch",
+                algo.frames_per_batch,
+                f"must be a multiple of train.n_envs={self.train.n_envs}",
+            )
+        if hasattr(algo, "batch_size"):
+            require(
+                algo.batch_size <= self.replay.capacity,
+                "algo.batch_size",
+                algo.batch_size,
+                f"must be <= replay.capacity={self.replay.capacity}",
+            )
 
 
 def register_configs() -> None:

@@ -20,10 +20,9 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from uavbls.algos import get_algorithm
-from uavbls.builders import make_agent, make_env, resolve_choices, resolve_device
+from uavbls.builders import load_run_config, make_agent, make_env, resolve_choices, resolve_device
 from uavbls.checkpoint import CheckpointError, load_checkpoint
-from uavbls.config import Config, register_configs
+from uavbls.config import Config, register_configs, to_config
 from uavbls.envs import ConfigError
 from uavbls.evaluation import evaluate
 from uavbls.plots import plot_trajectory
@@ -41,20 +40,6 @@ class EvaluateConfig:
 
 
 ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
-
-
-def load_run_config(run_dir: Path) -> Config:
-    """The typed config a run was trained with (its ``config.yaml``)."""
-    path = run_dir / "config.yaml"
-    if not path.exists():
-        raise ConfigError(f"run_dir={str(run_dir)!r} is invalid: {path} does not exist (is it a uavbls training run folder?)")
-    saved = OmegaConf.load(path)
-    algorithm = get_algorithm(str(saved.algo.name))
-    schema = OmegaConf.structured(Config)
-    schema.algo = OmegaConf.structured(algorithm.config_class)
-    config = OmegaConf.to_object(OmegaConf.merge(schema, saved))
-    assert isinstance(config, Config)
-    return config
 
 
 def checkpoint_path(run_dir: Path, name: str) -> Path:
@@ -78,7 +63,7 @@ def check_compatible(run_config: Config, checkpoint: dict[str, Any], path: Path)
 
 def evaluate_run(args: EvaluateConfig) -> dict[str, Any]:
     run_dir = Path(args.run_dir)
-    config = load_run_config(run_dir)
+    config = to_config(load_run_config(run_dir))
     choices = resolve_choices(config)
     device = resolve_device(args.device)
     path = checkpoint_path(run_dir, args.checkpoint)

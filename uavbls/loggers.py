@@ -96,3 +96,21 @@ def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
         return []
     with open(path) as f:
         return [json.loads(line) for line in f if line.strip()]
+
+
+def truncate_metrics(run_dir: Path, *, after_step: int) -> None:
+    """Drop the records logged after ``after_step`` (a resumed run logs them again), atomically."""
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.exists():
+        return
+    kept = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= after_step]
+    tmp = path.with_name(".metrics.jsonl.tmp")
+    tmp.write_text("".join(line + "\n" for line in kept))
+    os.replace(tmp, path)
+    csv_path = Path(run_dir) / "metrics.csv"
+    if csv_path.exists():
+        rows = csv_path.read_text().splitlines()
+        kept_rows = rows[:1] + [row for row in rows[1:] if int(row.split(",", 1)[0]) <= after_step]
+        tmp = csv_path.with_name(".metrics.csv.tmp")
+        tmp.write_text("".join(row + "\n" for row in kept_rows))
+        os.replace(tmp, csv_path)

@@ -2,12 +2,14 @@
 
 The pipeline, top to bottom: config → env → agent → collector (→ replay buffer → loss →
 optimizers → target update, inside ``agent.learn``) → logger and checkpoints → evaluation and
-plots. It returns the final evaluation objective, so Hydra sweepers can optimise it.
+plots. ``main`` returns the final evaluation objective, so Hydra sweepers can optimise it.
+``resume=<run_dir>`` continues a killed run from its last checkpoint.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -19,26 +21,58 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, resolve_device, seed_everything
-from uavbls.checkpoint import save_checkpoint
+from uavbls.algos import OffPolicyAlgorithm
+from uavbls.builders import (
+    Choices,
+    load_run_config,
+    make_agent,
+    make_collector,
+    make_env,
+    resolve_choices,
+    resolve_device,
+    seed_everything,
+)
+from uavbls.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    load_replay,
+    restore_rng_state,
+    rng_state,
+    save_checkpoint,
+    save_replay,
+)
 from uavbls.config import register_configs, to_config
 from uavbls.envs import ConfigError
 from uavbls.evaluation import evaluate
-from uavbls.loggers import RunLogger, read_metrics
+from uavbls.loggers import RunLogger, read_metrics, truncate_metrics
 from uavbls.plots import plot_training_curve, plot_trajectory
 
 register_configs()
 
 
-def resolved_config(cfg: DictConfig, choices) -> DictConfig:
+class NonFiniteError(RuntimeError):
+    """A loss or parameter became NaN or infinite; the message names the step and the term."""
+
+
+def resolved_config(cfg: DictConfig, choices: Choices) -> DictConfig:
     """The composed config with every ``auto`` replaced by what was used (saved and logged)."""
     resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     resolved.model.actor = choices.actor
     resolved.replay.kind = choices.replay
+    resolved.resume = None
     return resolved
 
 
-def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+def check_finite(metrics: dict[str, float], agent, frames: int) -> None:
+    for key, value in metrics.items():
+        if not math.isfinite(value):
+            raise NonFiniteError(f"{key} = {value} at frame {frames} (update {agent.updates})")
+    for name, parameter in agent.loss_module.named_parameters():
+        if not torch.isfinite(parameter).all():
+            raise NonFiniteError(f"parameter {name} is not finite at frame {frames} (update {agent.updates})")
+
+
+def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, Any]:
     # ---- config: typed and validated before anything is built
     config = to_config(cfg)
     choices = resolve_choices(config)
@@ -47,73 +81,111 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         torch.set_num_threads(config.threads)
     seed_everything(config.seed)
     saved_cfg = resolved_config(cfg, choices)
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(saved_cfg))
+    config_yaml = OmegaConf.to_yaml(saved_cfg)
+    if not resume:
+        (run_dir / "config.yaml").write_text(config_yaml)
 
-    # ---- env, agent, collector
+    # ---- env, agent, and the state of an interrupted run
     env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=config.seed)
     eval_env = make_env(config, choices, batch_size=config.eval.episodes, device=device, seed=config.seed)
     eval_seed = config.seed + config.eval.seed_offset
     agent = make_agent(config, choices, env, device)
+    checkpoint_dir = run_dir / "checkpoints"
+    checkpoint_dir.mkdir(exist_ok=True)
+    stored_replay = config.train.checkpoint_replay and isinstance(agent, OffPolicyAlgorithm)
+    best_objective, run_id = -float("inf"), None
+    if resume:
+        state = load_checkpoint(checkpoint_dir / "latest.pt", map_location=device)
+        agent.load_state_dict(state["agent"])
+        if stored_replay:
+            load_replay(agent.buffer, checkpoint_dir / "replay")
+        best_objective, run_id = state["best_objective"], state["logger_run_id"]
+        truncate_metrics(run_dir, after_step=agent.frames)
+        print(f"Resuming {run_dir} at frame {agent.frames} (update {agent.updates})")
     collector = make_collector(config, env, agent, device)
+    if resume:  # after building the collector, which runs the policy once to learn its outputs
+        restore_rng_state(state["rng"], env.base_env._generator)
 
     # ---- logger and checkpoints
     algo_name = config.algo.name
-    group = config.logger.group or f"{algo_name}-n{config.env.n_sensors}"
     logger = RunLogger(
         config.logger,
         run_dir,
         config=OmegaConf.to_container(saved_cfg),  # type: ignore[arg-type]
-        group=group,
+        group=config.logger.group or f"{algo_name}-n{config.env.n_sensors}",
         name=config.run_name or f"{algo_name}-s{config.seed}",
+        run_id=run_id,
     )
-    checkpoint_dir = run_dir / "checkpoints"
-    checkpoint_dir.mkdir(exist_ok=True)
-    config_yaml = OmegaConf.to_yaml(saved_cfg)
 
-    def checkpoint(name: str, objective: float | None) -> None:
-        save_checkpoint(checkpoint_dir / name, {"agent": agent.state_dict(), "config_yaml": config_yaml, "eval_objective": objective})
+    def checkpoint(name: str, objective: float | None, *, with_replay: bool = False) -> None:
+        if with_replay:  # the buffer first: latest.pt must never point past the stored buffer
+            save_replay(agent.buffer, checkpoint_dir / "replay")
+        save_checkpoint(
+            checkpoint_dir / name,
+            {
+                "agent": agent.state_dict(),
+                "config_yaml": config_yaml,
+                "eval_objective": objective,
+                "best_objective": best_objective,
+                "rng": rng_state(env.base_env._generator),
+                "logger_run_id": logger.run_id,
+            },
+        )
 
     # ---- training loop
     train_cfg = config.train
-    best_objective, last_eval, last_episode_reward = -float("inf"), {}, float("nan")
-    next_eval, next_checkpoint = train_cfg.eval_every_frames, train_cfg.checkpoint_every_frames
-    start = time.perf_counter()
-    bar = tqdm(total=train_cfg.total_frames, disable=not train_cfg.progress, unit="frame", dynamic_ncols=True, file=sys.stdout)
-    for batch in collector:
-        learn_metrics = agent.learn(batch)
-        done = batch["next", "done"].squeeze(-1)
-        metrics = {f"train/{key}": value.item() for key, value in learn_metrics.items()}
-        if done.any():
-            last_episode_reward = batch["next", "episode_reward"][done].mean().item()
-            metrics["train/episode_reward"] = last_episode_reward
-        elapsed = time.perf_counter() - start
-        metrics["time/fps"] = agent.frames / elapsed
-        metrics["time/elapsed_s"] = elapsed
-        metrics["train/updates"] = agent.updates
-        if agent.frames >= next_eval or agent.frames >= train_cfg.total_frames:
-            next_eval += train_cfg.eval_every_frames
-            last_eval, _, _ = evaluate(eval_env, agent.eval_policy, seed=eval_seed)
-            metrics.update(last_eval)
-            if last_eval["eval/episode_reward"] > best_objective:
-                best_objective = last_eval["eval/episode_reward"]
-                checkpoint("best.pt", best_objective)
-        logger.log(metrics, step=agent.frames)
-        if agent.frames >= next_checkpoint:
-            next_checkpoint += train_cfg.checkpoint_every_frames
-            checkpoint("latest.pt", last_eval.get("eval/episode_reward"))
-        bar.update(batch.numel())
-        bar.set_postfix(
-            fps=f"{metrics['time/fps']:.0f}",
-            ep_reward=f"{last_episode_reward:.1f}",
-            data_Mbit=f"{last_eval.get('eval/data_bits', float('nan')) / 1e6:.1f}",
-            energy_kJ=f"{last_eval.get('eval/energy_J', float('nan')) / 1e3:.1f}",
-            fairness=f"{last_eval.get('eval/fairness', float('nan')):.2f}",
-        )
-        if agent.frames >= train_cfg.total_frames:
-            break
-    bar.close()
-    collector.shutdown()
-    checkpoint("latest.pt", last_eval.get("eval/episode_reward"))
+    last_eval: dict[str, float] = {}
+    last_episode_reward = float("nan")
+    next_eval = (agent.frames // train_cfg.eval_every_frames + 1) * train_cfg.eval_every_frames
+    next_checkpoint = (agent.frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
+    start, start_frames = time.perf_counter(), agent.frames
+    bar = tqdm(total=train_cfg.total_frames, initial=agent.frames, disable=not train_cfg.progress, unit="frame", dynamic_ncols=True, file=sys.stdout)
+    try:
+        for batch in collector:
+            learn_metrics = agent.learn(batch)
+            done = batch["next", "done"].squeeze(-1)
+            metrics = {f"train/{key}": value.item() for key, value in learn_metrics.items()}
+            check_finite(metrics, agent, agent.frames)
+            if done.any():
+                last_episode_reward = batch["next", "episode_reward"][done].mean().item()
+                metrics["train/episode_reward"] = last_episode_reward
+            elapsed = time.perf_counter() - start
+            metrics["time/fps"] = (agent.frames - start_frames) / elapsed
+            metrics["time/elapsed_s"] = elapsed
+            metrics["train/updates"] = agent.updates
+            finished = agent.frames >= train_cfg.total_frames
+            if agent.frames >= next_eval or finished:
+                next_eval += train_cfg.eval_every_frames
+                last_eval, _, _ = evaluate(eval_env, agent.eval_policy, seed=eval_seed)
+                metrics.update(last_eval)
+                if last_eval["eval/episode_reward"] > best_objective:
+                    best_objective = last_eval["eval/episode_reward"]
+                    checkpoint("best.pt", best_objective)
+            logger.log(metrics, step=agent.frames)
+            # Resumable checkpoints are taken where every env just ended its episode (the envs run
+            # in lockstep with a fixed horizon), so a resumed run restarts from fresh episodes
+            # exactly as the uninterrupted run does.
+            if agent.frames >= next_checkpoint and bool(done[..., -1].all()):
+                next_checkpoint = (agent.frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
+                checkpoint("latest.pt", last_eval.get("eval/episode_reward"), with_replay=stored_replay)
+            bar.update(batch.numel())
+            bar.set_postfix(
+                fps=f"{metrics['time/fps']:.0f}",
+                ep_reward=f"{last_episode_reward:.1f}",
+                data_Mbit=f"{last_eval.get('eval/data_bits', float('nan')) / 1e6:.1f}",
+                energy_kJ=f"{last_eval.get('eval/energy_J', float('nan')) / 1e3:.1f}",
+                fairness=f"{last_eval.get('eval/fairness', float('nan')):.2f}",
+            )
+            if finished:
+                break
+    except NonFiniteError:
+        checkpoint("diagnostic_nonfinite.pt", None)  # latest.pt keeps the last good state
+        logger.close()
+        raise
+    finally:
+        bar.close()
+        collector.shutdown()
+    checkpoint("latest.pt", last_eval.get("eval/episode_reward"), with_replay=stored_replay)
 
     # ---- final evaluation (against a random policy on the same episodes), summary and plots
     summary, per_episode, trajectory = evaluate(eval_env, agent.eval_policy, seed=eval_seed)
@@ -153,11 +225,14 @@ def print_summary(result: dict[str, Any], run_dir: Path) -> None:
         ("UAV energy", "eval/energy_J", 1e-3, "kJ"),
         ("fairness", "eval/fairness", 1.0, ""),
     ]
-    print(f"\n{result['algo']} (actor={result['actor']}, replay={result['replay']}), seed {result['seed']}: "
-          f"{result['frames']} frames, {result['updates']} updates in {result['wall_time_s']:.0f} s on {result['device']}")
+    print(
+        f"\n{result['algo']} (actor={result['actor']}, replay={result['replay']}), seed {result['seed']}: "
+        f"{result['frames']} frames, {result['updates']} updates in {result['wall_time_s']:.0f} s on {result['device']}"
+    )
     print(f"  {'metric (per episode)':<22}{'trained':>14}{'random policy':>16}")
     for label, key, scale, unit in rows:
-        print(f"  {label + (' [' + unit + ']' if unit else ''):<22}{m[key] * scale:>10.2f} ±{m[key + '_std'] * scale:<5.1f}{r[key] * scale:>12.2f}")
+        name = label + (f" [{unit}]" if unit else "")
+        print(f"  {name:<22}{m[key] * scale:>10.2f} ±{m[key + '_std'] * scale:<5.1f}{r[key] * scale:>12.2f}")
     print(f"Run folder: {run_dir}")
     print(f"  metrics: {run_dir / 'metrics.jsonl'}   summary: {run_dir / 'eval_summary.json'}")
     print(f"  plots:   {run_dir / 'plots'}   checkpoints: {run_dir / 'checkpoints'}")
@@ -165,12 +240,20 @@ def print_summary(result: dict[str, Any], run_dir: Path) -> None:
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        result = run(cfg, run_dir)
-    except ConfigError as error:
+        if cfg.resume:
+            # The run continues in its own folder with its own config; other overrides are ignored.
+            run_dir = Path(cfg.resume)
+            result = run(load_run_config(run_dir), run_dir, resume=True)
+        else:
+            result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except (ConfigError, CheckpointError) as error:
         print(f"Invalid configuration: {error}", file=sys.stderr)
         sys.exit(2)
+    except NonFiniteError as error:
+        print(f"Training stopped: non-finite {error}. The last good checkpoint is checkpoints/latest.pt; "
+              "the state at the failure is checkpoints/diagnostic_nonfinite.pt.", file=sys.stderr)
+        sys.exit(3)
     return float(result["metrics"]["eval/episode_reward"])
 
 

@@ -60,7 +60,7 @@ class OffPolicyConfig(AlgoConfig):
 
     batch_size: int = 256  # transitions per gradient update
     utd_ratio: float = 0.25  # gradient updates per collected frame
-    init_random_frames: int = 2_000  # uniformly random actions before learning starts
+    init_random_frames: int = 2048  # uniformly random actions before learning starts
     lr_actor: float = 3e-4
     lr_critic: float = 3e-4
     tau: float = 0.005  # soft target update rate: θ' ← τ θ + (1 − τ) θ'

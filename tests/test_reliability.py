@@ -1,0 +1,138 @@
+"""Crashes lose nothing, bad checkpoints are refused, runs are deterministic."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import REPO, run_cli, tiny_overrides
+
+from uavbls.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from uavbls.loggers import read_metrics
+
+# 4 envs × 20-slot episodes, 8 steps per batch: every env ends an episode each 160 frames.
+RESUMABLE = [*tiny_overrides("sac_pp"), "train.total_frames=2400", "train.checkpoint_every_frames=160", "train.eval_every_frames=320", "algo.utd_ratio=0.5"]
+
+
+def train_args(run_dir: Path, *extra: str) -> list[str]:
+    return [*RESUMABLE, *extra, f"hydra.run.dir={run_dir}"]
+
+
+def comparable(run_dir: Path) -> tuple[dict, list[tuple]]:
+    summary = json.loads((run_dir / "eval_summary.json").read_text())
+    records = [tuple(sorted((k, v) for k, v in r.items() if not k.startswith("time/"))) for r in read_metrics(run_dir)]
+    return {k: summary[k] for k in ("metrics", "per_episode", "frames", "updates")}, records
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_to_the_result_of_an_uninterrupted_run(tmp_path):
+    reference = tmp_path / "reference"
+    assert run_cli("uavbls.train", train_args(reference), cwd=REPO).returncode == 0
+
+    killed = tmp_path / "killed"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "disabled", "PYTHONWARNINGS": "ignore"}
+    process = subprocess.Popen([sys.executable, "-m", "uavbls.train", *train_args(killed)], cwd=REPO, env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:  # kill once a mid-run checkpoint exists and training went past it
+        steps = [r["step"] for r in read_metrics(killed)] if (killed / "metrics.jsonl").exists() else []
+        if (killed / "checkpoints" / "latest.pt").exists() and steps and steps[-1] >= 1000:
+            break
+        time.sleep(0.2)
+    assert process.poll() is None, "the run ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    checkpoint_frames = load_checkpoint(killed / "checkpoints" / "latest.pt")["agent"]["counters"]["frames"]
+    assert 0 < checkpoint_frames < 2400
+
+    resumed = run_cli("uavbls.train", [f"resume={killed}"], cwd=REPO)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert f"at frame {checkpoint_frames}" in resumed.stdout
+    summary, records = comparable(killed)
+    reference_summary, reference_records = comparable(reference)
+    steps = [dict(r)["step"] for r in records]
+    assert steps == sorted(set(steps)), "the metrics log has duplicated steps"
+    assert records == reference_records, "the resumed metrics log differs from the uninterrupted run's"
+    assert summary == reference_summary, "the resumed run does not end where the uninterrupted one does"
+
+
+@pytest.mark.slow
+def test_same_config_and_seed_give_identical_metrics(tmp_path):
+    args = [*tiny_overrides("sac"), "train.total_frames=320"]
+    for name in ("a", "b"):
+        assert run_cli("uavbls.train", [*args, f"hydra.run.dir={tmp_path / name}"], cwd=REPO).returncode == 0
+    assert comparable(tmp_path / "a") == comparable(tmp_path / "b")
+
+
+class Exploit:
+    def __reduce__(self):
+        return (os.system, ("echo pwned > /tmp/uavbls_pwned",))
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def test_a_checkpoint_carrying_code_is_refused(tmp_path):
+    path = tmp_path / "evil.pt"
+    torch.save({"format_version": 1, "agent": Exploit()}, path)
+    with pytest.raises(CheckpointError, match="refused") as error:
+        load_checkpoint(path)
+    assert "posix.system" in str(error.value)
+    raw = tmp_path / "raw.pkl"  # a plain pickle stream is refused too
+    raw.write_bytes(pickle.dumps({"agent": Exploit()}))
+    with pytest.raises(CheckpointError):
+        load_checkpoint(raw)
+    assert not Path("/tmp/uavbls_pwned").exists()
+
+
+def test_checkpoints_are_written_atomically_and_round_trip(tmp_path):
+    path = tmp_path / "latest.pt"
+    save_checkpoint(path, {"agent": {"w": torch.ones(3)}, "note": "first"})
+    save_checkpoint(path, {"agent": {"w": torch.zeros(3)}, "note": "second"})
+    assert load_checkpoint(path)["note"] == "second"
+    assert [p.name for p in tmp_path.iterdir()] == ["latest.pt"], "a temporary file was left behind"
+    path.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(path)
+
+
+@pytest.mark.slow
+def test_evaluate_refuses_a_checkpoint_of_another_environment(tmp_path):
+    small, large = tmp_path / "small", tmp_path / "large"
+    for run_dir, sensors in ((small, 4), (large, 5)):
+        args = [*tiny_overrides("sac"), f"env.n_sensors={sensors}", "train.total_frames=128", f"hydra.run.dir={run_dir}"]
+        assert run_cli("uavbls.train", args, cwd=REPO).returncode == 0
+    result = run_cli("uavbls.evaluate", [f"run_dir={small}", f"checkpoint={large / 'checkpoints' / 'latest.pt'}"], cwd=REPO)
+    assert result.returncode == 2
+    assert "env.n_sensors=5" in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.slow
+def test_a_non_finite_loss_stops_training_with_a_diagnostic_checkpoint(tmp_path):
+    # A reward weight of 1e39 overflows float32 rewards to inf, and with them the critic loss.
+    run_dir = tmp_path / "nan"
+    result = run_cli("uavbls.train", [*tiny_overrides("sac"), "env.reward.beta=1e39", "train.total_frames=640", f"hydra.run.dir={run_dir}"], cwd=REPO)
+    assert result.returncode == 3, result.stderr[-2000:]
+    assert "non-finite" in result.stderr and "at frame" in result.stderr and "Traceback" not in result.stderr
+    assert (run_dir / "checkpoints" / "diagnostic_nonfinite.pt").exists()
+
+
+@pytest.mark.slow
+def test_an_unreachable_wandb_server_does_not_stop_training(tmp_path):
+    run_dir = tmp_path / "offline"
+    env_overrides = {"WANDB_BASE_URL": "http://127.0.0.1:9", "WANDB_API_KEY": "x" * 40}
+    args = [*tiny_overrides("sac"), "logger=wandb", "logger.mode=online", "logger.init_timeout_s=5", "train.total_frames=128", f"hydra.run.dir={run_dir}"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **env_overrides}
+    env.pop("WANDB_MODE", None)
+    start = time.time()
+    result = subprocess.run([sys.executable, "-m", "uavbls.train", *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "wandb could not start" in result.stderr
+    assert (run_dir / "eval_summary.json").exists() and read_metrics(run_dir)
+    assert time.time() - start < 120
