@@ -53,7 +53,7 @@ def test_wrong_type_fails_at_composition(compose_config):
         ("env.wpt.coverage_m=40", "env.wpt.coverage_m"),
         ("algo.batch_size=0", "algo.batch_size"),
         ("train.total_frames=0", "train.total_frames"),
-        ("model.d_model=30", "model.d_model"),
+        ("model.d_model=31", "model.d_model"),
         ("replay.alpha=-1", "replay.alpha"),
         ("device=tpu", "device"),
     ],
