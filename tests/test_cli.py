@@ -56,3 +56,23 @@ def test_bad_config_stops_before_training_with_a_short_message(tmp_path):
     assert "env.uav.tx_power_min_W" in result.stderr
     assert "Traceback" not in result.stderr
     assert not (tmp_path / "bad" / "metrics.jsonl").exists()
+
+
+def test_a_short_sac_run_beats_the_random_policy(tmp_path):
+    """A real learning check on a small scenario: SAC, seeded, against a uniformly random policy
+    evaluated on the same held-out episodes."""
+    args = [
+        "algo=sac", "logger=none", "threads=1", "train.progress=false", "train.plots=false",
+        "env.n_sensors=5", "env.horizon_slots=50", "env.area.size_x_m=250", "env.area.size_y_m=250",
+        "train.n_envs=8", "train.total_frames=9600", "train.eval_every_frames=9600", "eval.episodes=8",
+        "algo.frames_per_batch=64", "algo.init_random_frames=1024", "algo.utd_ratio=0.5",
+        "model.actor_hidden=[64,64]", "model.critic_hidden=[64,64]",
+        f"hydra.run.dir={tmp_path / 'learn'}",
+    ]
+    result = run_cli("uavbls.train", args, cwd=REPO)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((tmp_path / "learn" / "eval_summary.json").read_text())
+    trained, random = summary["metrics"], summary["random_policy_metrics"]
+    # three standard errors of the difference of the two means over 8 episodes
+    margin = 3 * ((trained["eval/episode_reward_std"] ** 2 + random["eval/episode_reward_std"] ** 2) / 8) ** 0.5
+    assert trained["eval/episode_reward"] > random["eval/episode_reward"] + margin, (trained, random)

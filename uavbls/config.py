@@ -23,8 +23,10 @@ class ModelConfig:
     """Actor and critic networks (widths only; shapes come from the env specs)."""
 
     actor: str = "auto"  # "performer" | "mlp" | "auto" (the algorithm's default: performer for sac_pp)
-    actor_hidden: list[int] = field(default_factory=lambda: [256, 256])  # MLP actor / Performer head widths
-    critic_hidden: list[int] = field(default_factory=lambda: [256, 256])  # Q-network (or PPO value) widths
+    # 128×128 rather than the MuJoCo-standard 256×256: a third of the compute per update, so the
+    # default run learns within a few CPU minutes (model.actor_hidden=[256,256] restores it).
+    actor_hidden: list[int] = field(default_factory=lambda: [128, 128])  # MLP actor / Performer head widths
+    critic_hidden: list[int] = field(default_factory=lambda: [128, 128])  # Q-network (or PPO value) widths
     activation: str = "relu"  # "relu" | "tanh" | "elu"
     # Performer actor (Choromanski et al. 2021). "temporal": the last `history` observations are the
     # tokens (the paper's temporal-dependency motivation); "sensors": one token per sensor plus a
@@ -96,10 +98,10 @@ class LoggerConfig:
 class TrainConfig:
     """Budget and cadence of a training run."""
 
-    total_frames: int = 40_000  # environment steps summed over all parallel envs
+    total_frames: int = 20_480  # environment steps summed over all parallel envs
     n_envs: int = 8  # B, batch size of the collection env
-    eval_every_frames: int = 10_000  # deterministic evaluation cadence
-    checkpoint_every_frames: int = 10_000  # latest.pt cadence (also written at the end)
+    eval_every_frames: int = 4_096  # deterministic evaluation cadence
+    checkpoint_every_frames: int = 8_000  # latest.pt cadence, at the next common episode end (also at the end)
     progress: bool = True  # tqdm progress bar
     plots: bool = True  # training-curve and trajectory PNGs at the end
     # Also checkpoint the replay buffer (content and PER priorities), so that resume=<run_dir>

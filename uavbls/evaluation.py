@@ -67,6 +67,7 @@ def trajectory_record(env: EnvBase, trajectory: TensorDictBase, row: int = 0) ->
         "area_m": base._area_m.tolist(),
         "coverage_m": base.coverage_m,
         "altitude_m": base.config.area.altitude_m,
+        "tx_power_range_W": [base.config.uav.tx_power_min_W, base.config.uav.tx_power_max_W],
     }
 
 

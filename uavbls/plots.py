@@ -61,6 +61,7 @@ def plot_trajectory(trajectory: dict[str, Any], path: Path, title: str = "") -> 
     segments = np.stack([positions[:-1], positions[1:]], axis=1)
     lines = LineCollection(segments, cmap="plasma", linewidths=2)
     lines.set_array(power)
+    lines.set_clim(*trajectory.get("tx_power_range_W", (power.min(), power.max())))  # same scale for every policy
     ax.add_collection(lines)
     fig.colorbar(lines, ax=ax, label="UAV transmit power [W]")
     sizes = 20 + 380 * collected / max(collected.max(), 1.0)

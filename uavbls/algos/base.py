@@ -59,7 +59,7 @@ class OffPolicyConfig(AlgoConfig):
     """Fields of the replay-based algorithms (SAC, SAC-PP, TD3, TQC)."""
 
     batch_size: int = 256  # transitions per gradient update
-    utd_ratio: float = 0.25  # gradient updates per collected frame
+    utd_ratio: float = 0.5  # gradient updates per collected frame
     init_random_frames: int = 2048  # uniformly random actions before learning starts
     lr_actor: float = 3e-4
     lr_critic: float = 3e-4

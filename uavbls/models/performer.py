@@ -110,8 +110,8 @@ def favor_attention(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, *, eps:
     ``q``, ``k``: (..., heads, seq, head_dim); ``v``: (..., heads, seq, dv);
     ``projection``: (m, head_dim), shared by all heads; ``eps`` as in
     :func:`positive_random_features`. Approximates
-    ``softmax(q k^T / sqrt(head_dim)) v`` as ``D^-1 phi(Q) (phi(K)^T V)`` without ever forming a
-    seq x seq matrix.
+    ``softmax(q k^T / sqrt(head_dim)) v`` as ``D^-1 phi(Q) (phi(K)^T V)``, forming a seq x seq matrix
+    (of random-feature products, not softmax scores) only when that is the cheaper association.
     """
     scale = q.shape[-1] ** -0.25  # split 1/sqrt(d) symmetrically between q and k
     q_feat = positive_random_features(q * scale, projection, is_query=True, eps=eps)
@@ -119,8 +119,13 @@ def favor_attention(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, *, eps:
     # Appending a ones column to V yields numerator phi(Q)(phi(K)^T V) and denominator
     # phi(Q)(phi(K)^T 1) from the same two matmuls, with no extra (..., seq, m) tensor.
     v1 = torch.cat([v, torch.ones_like(v[..., :1])], dim=-1)
-    kv1 = k_feat.transpose(-2, -1) @ v1  # (..., m, dv + 1)
-    out1 = q_feat @ kv1  # (..., seq_q, dv + 1)
+    seq_q, seq_k, m, dv1 = q_feat.shape[-2], k_feat.shape[-2], q_feat.shape[-1], v1.shape[-1]
+    if seq_q * seq_k * (m + dv1) < (seq_q + seq_k) * m * dv1:
+        # Few tokens (the RL actor's case): (phi(Q) phi(K)^T) V is the same estimator with the
+        # product associated the other way, and cheaper while seq < m.
+        out1 = (q_feat @ k_feat.transpose(-2, -1)) @ v1
+    else:
+        out1 = q_feat @ (k_feat.transpose(-2, -1) @ v1)  # linear in seq: (..., m, dv + 1) first
     numerator, denominator = out1[..., :-1], out1[..., -1:]
     # With eps > 0 features are >= eps/sqrt(m), so this is positive in exact arithmetic; the clamp
     # guards eps = 0 and underflow in low precision.
