@@ -86,7 +86,7 @@ def make_agent(config: Config, choices: Choices, env: TransformedEnv, device: to
     layout = env.base_env.layout
     if issubclass(choices.algorithm, OffPolicyAlgorithm):
         return choices.algorithm(config, env, layout, choices.actor, choices.replay, device)
-    return choices.algorithm(config, env, layout, choices.actor, device)  # type: ignore[call-arg]
+    return choices.algorithm(config, env, layout, choices.actor, device)
 
 
 def make_collector(config: Config, env: TransformedEnv, agent: Algorithm, device: torch.device) -> Collector:

@@ -52,10 +52,10 @@ def rng_state(env_generator: torch.Generator) -> dict[str, Any]:
     """Every random stream a training run draws from, as tensors (safe to load with weights_only)."""
     import numpy as np
 
-    _, keys, pos, has_gauss, cached = np.random.get_state()
+    _, keys, pos, has_gauss, cached = np.random.get_state(legacy=True)
     state: dict[str, Any] = {
         "torch": torch.get_rng_state(),
-        "numpy_keys": torch.from_numpy(keys.astype(np.int64)),
+        "numpy_keys": torch.from_numpy(np.asarray(keys).astype(np.int64)),
         "numpy_pos": int(pos),
         "numpy_has_gauss": int(has_gauss),
         "numpy_cached_gaussian": float(cached),

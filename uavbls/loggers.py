@@ -48,7 +48,7 @@ class RunLogger:
                 tags=list(cfg.tags),
                 config=kwargs["config"],
                 dir=str(self.run_dir),
-                mode=cfg.mode,
+                mode=cfg.mode,  # type: ignore[arg-type]  # validated by LoggerConfig
                 id=kwargs["run_id"],
                 resume="allow",
                 settings=wandb.Settings(init_timeout=cfg.init_timeout_s, console="off"),

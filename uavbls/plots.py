@@ -59,7 +59,7 @@ def plot_trajectory(trajectory: dict[str, Any], path: Path, title: str = "") -> 
     area_x, area_y = trajectory["area_m"]
     fig, ax = plt.subplots(figsize=(6.5, 6))
     segments = np.stack([positions[:-1], positions[1:]], axis=1)
-    lines = LineCollection(segments, cmap="plasma", linewidths=2)
+    lines = LineCollection(list(segments), cmap="plasma", linewidths=2)
     lines.set_array(power)
     lines.set_clim(*trajectory.get("tx_power_range_W", (power.min(), power.max())))  # same scale for every policy
     ax.add_collection(lines)

@@ -57,6 +57,7 @@ class NonFiniteError(RuntimeError):
 def resolved_config(cfg: DictConfig, choices: Choices) -> DictConfig:
     """The composed config with every ``auto`` replaced by what was used (saved and logged)."""
     resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    assert isinstance(resolved, DictConfig)
     resolved.model.actor = choices.actor
     resolved.replay.kind = choices.replay
     resolved.resume = None
@@ -92,13 +93,13 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
     agent = make_agent(config, choices, env, device)
     checkpoint_dir = run_dir / "checkpoints"
     checkpoint_dir.mkdir(exist_ok=True)
-    stored_replay = config.train.checkpoint_replay and isinstance(agent, OffPolicyAlgorithm)
+    replay_buffer = agent.buffer if isinstance(agent, OffPolicyAlgorithm) and config.train.checkpoint_replay else None
     best_objective, run_id = -float("inf"), None
     if resume:
         state = load_checkpoint(checkpoint_dir / "latest.pt", map_location=device)
         agent.load_state_dict(state["agent"])
-        if stored_replay:
-            load_replay(agent.buffer, checkpoint_dir / "replay")
+        if replay_buffer is not None:
+            load_replay(replay_buffer, checkpoint_dir / "replay")
         best_objective, run_id = state["best_objective"], state["logger_run_id"]
         truncate_metrics(run_dir, after_step=agent.frames)
         print(f"Resuming {run_dir} at frame {agent.frames} (update {agent.updates})")
@@ -118,8 +119,8 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
     )
 
     def checkpoint(name: str, objective: float | None, *, with_replay: bool = False) -> None:
-        if with_replay:  # the buffer first: latest.pt must never point past the stored buffer
-            save_replay(agent.buffer, checkpoint_dir / "replay")
+        if with_replay and replay_buffer is not None:  # the buffer first: latest.pt must never point past it
+            save_replay(replay_buffer, checkpoint_dir / "replay")
         save_checkpoint(
             checkpoint_dir / name,
             {
@@ -167,7 +168,7 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
             # exactly as the uninterrupted run does.
             if agent.frames >= next_checkpoint and bool(done[..., -1].all()):
                 next_checkpoint = (agent.frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
-                checkpoint("latest.pt", last_eval.get("eval/episode_reward"), with_replay=stored_replay)
+                checkpoint("latest.pt", last_eval.get("eval/episode_reward"), with_replay=True)
             bar.update(batch.numel())
             bar.set_postfix(
                 fps=f"{metrics['time/fps']:.0f}",
@@ -185,7 +186,7 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
     finally:
         bar.close()
         collector.shutdown()
-    checkpoint("latest.pt", last_eval.get("eval/episode_reward"), with_replay=stored_replay)
+    checkpoint("latest.pt", last_eval.get("eval/episode_reward"), with_replay=True)
 
     # ---- final evaluation (against a random policy on the same episodes), summary and plots
     summary, per_episode, trajectory = evaluate(eval_env, agent.eval_policy, seed=eval_seed)
