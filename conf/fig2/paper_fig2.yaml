@@ -1,0 +1,36 @@
+# `python -m experiments.paper_fig2 profile=quick|full|tiny`: the paper's Fig. 2 regenerated.
+# Every field is documented in its schema, experiments/paper_fig2.py: Fig2Config; a profile
+# (conf/fig2/profile/) sets the budget, and any field can be overridden on the command line.
+defaults:
+  - fig2_schema
+  - _self_
+  - profile: quick
+
+# The learning policies of Fig. 2 and the two ablations of SAC-PP (docs/usage.md), each defined by
+# its uavbls.train overrides. `algorithms` picks the ones trained, in the order of the figures.
+variants:
+  sac_pp: {label: SAC-PP, overrides: [algo=sac_pp]}
+  sac_per: {label: SAC+PER, overrides: [algo=sac, replay=prioritized]}
+  sac_performer: {label: SAC+Performer, overrides: [algo=sac, model.actor=performer]}
+  sac: {label: SAC, overrides: [algo=sac]}
+  tqc: {label: TQC, overrides: [algo=tqc]}
+  td3: {label: TD3, overrides: [algo=td3]}
+  ppo: {label: PPO, overrides: [algo=ppo]}
+algorithms: [sac_pp, sac_per, sac_performer, sac, tqc, td3, ppo]
+
+# Non-learning policies (uavbls/baselines.py), evaluated on the same env, episode seed and episodes.
+# Greedy uses the issue's "just cover the farthest sensor with data" power; Greedy (P_max) shows
+# what that power rule costs in data.
+baselines:
+  random: {label: Random, name: random, seeded: true}
+  hover: {label: Hover, name: hover}
+  sweep: {label: Sweep, name: sweep}
+  greedy: {label: Greedy, name: greedy}
+  greedy_full: {label: Greedy (P_max), name: greedy, kwargs: {power: full}}
+  tour: {label: Tour, name: tour}
+
+hydra:
+  run:
+    dir: ${out_dir}
+  job:
+    chdir: false

@@ -1,0 +1,673 @@
+"""Reproduce the paper's Fig. 2: ``python -m experiments.paper_fig2 profile=quick|full|tiny``.
+
+The pipeline, top to bottom (config: ``conf/fig2/paper_fig2.yaml`` and ``conf/fig2/profile/``):
+
+1. **train** every learning policy (SAC-PP, SAC, TQC, TD3, PPO and the ablations SAC + PER and
+   SAC + Performer) on every seed with the same budget, one ``python -m uavbls.train`` run at a
+   time into ``<out_dir>/runs/<policy>_s<seed>``; a run whose ``eval_summary.json`` exists is
+   reused, so an interrupted pipeline continues where it stopped;
+2. **evaluate** each run with ``python -m uavbls.evaluate`` on the same held-out episode seed and
+   episode count, and the non-learning baselines (``uavbls.baselines``) in-process on the same
+   env, seed and episodes, so every policy meets the same traffic in each episode;
+3. **statistics** (``uavbls.stats``): learning curves with bootstrap intervals across seeds, per
+   episode means with run-and-episode bootstrap intervals, and rliable's IQM and probability of
+   improvement with stratified bootstrap intervals (one stratum per held-out episode);
+4. **outputs** in ``<out_dir>``: ``fig2.png`` (a–d, also as ``fig2a.png`` … ``fig2d.png``),
+   ``aggregates.png``, ``trajectories/<policy>.png``, ``results.csv``, ``results.json`` and
+   ``results.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from uavbls.baselines import make_baseline
+from uavbls.builders import load_run_config
+from uavbls.config import to_config
+from uavbls.envs import UavBlsEnv
+from uavbls.evaluation import evaluate
+from uavbls.loggers import read_metrics
+from uavbls.plots import plot_trajectory
+from uavbls.stats import (
+    Interval,
+    bootstrap_ci,
+    hierarchical_bootstrap_ci,
+    iqm,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+)
+
+log = logging.getLogger("paper_fig2")
+REPO = Path(__file__).resolve().parents[1]
+
+# Per-episode metrics of the bar panels (b)–(d), then the objective; SI units as in eval_summary.json.
+PANELS = {
+    "data_bits": ("(b) data collected per episode [bit]", "data [Mbit]", 1e-6),
+    "energy_J": ("(c) UAV energy per episode [J]", "energy [kJ]", 1e-3),
+    "fairness": ("(d) Jain fairness at episode end", "fairness", 1.0),
+}
+OBJECTIVE = "episode_reward"
+CURVE_KEY = "train/episode_reward"
+# Overrides that do not change what a run learns; a reused run may differ in them.
+IGNORED_OVERRIDES = ("logger", "threads", "device", "train.progress", "run_name")
+
+
+@dataclass
+class VariantConfig:
+    """One learning policy: its name in figures and the ``uavbls.train`` overrides that define it."""
+
+    label: str = MISSING
+    overrides: list[str] = field(default_factory=list)
+
+
+@dataclass
+class BaselineConfig:
+    """One non-learning policy of ``uavbls.baselines``."""
+
+    label: str = MISSING
+    name: str = MISSING  # a key of uavbls.baselines.BASELINES
+    kwargs: dict[str, Any] = field(default_factory=dict)  # constructor arguments
+    seeded: bool = False  # True: one "run" per experiment seed (the policy's own randomness)
+
+
+@dataclass
+class Fig2Config:
+    """Arguments of ``python -m experiments.paper_fig2``; profiles in ``conf/fig2/profile/`` set the budget."""
+
+    name: str = "paper_fig2"  # experiment name: the wandb group of every run (logger.group)
+    out_dir: str = "outputs/${name}"  # everything goes here; runs under <out_dir>/runs/
+    variants: dict[str, VariantConfig] = field(default_factory=dict)  # every known learning policy
+    algorithms: list[str] = field(default_factory=list)  # the variants trained, in figure order
+    baselines: dict[str, BaselineConfig] = field(default_factory=dict)  # non-learning policies, in figure order
+    reference: str = "sac_pp"  # the policy whose probability of improvement over each other one is reported
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    total_frames: int = MISSING  # environment steps per run (set by the profile)
+    train_overrides: list[str] = field(default_factory=list)  # given to every run (e.g. a smaller env)
+    algo_overrides: dict[str, list[str]] = field(default_factory=dict)  # extra overrides per algo=<name>
+    logger: str = "wandb"  # logger of the training runs (wandb runs offline unless logger.mode=online)
+    threads: int = 1  # torch threads per run; runs go one at a time
+    device: str = "cpu"  # device of training and evaluation ("auto" picks CUDA when present)
+    eval_episodes: int = 16  # held-out episodes per policy (one batch)
+    eval_seed: int = 20_250_702  # their episode seed, shared by every policy; differs from training seeds
+    checkpoint: str = "latest"  # evaluated checkpoint: the end of training, not selected on eval seeds
+    curve_points: int = 50  # points of the common step grid of the learning curves
+    confidence: float = 0.95
+    n_boot: int = 2000  # bootstrap replicates
+    stats_seed: int = 0
+    run_timeout_s: float = 7200.0  # a training or evaluation subprocess that runs longer fails the pipeline
+
+
+ConfigStore.instance().store(name="fig2_schema", node=Fig2Config)
+
+
+@dataclass
+class Run:
+    variant: str
+    seed: int
+    run_dir: Path
+    overrides: list[str]
+
+    @property
+    def name(self) -> str:
+        return f"{self.variant}_s{self.seed}"
+
+
+# ---------------------------------------------------------------------------- 1. train
+def plan_runs(cfg: Fig2Config, out_dir: Path) -> list[Run]:
+    runs = []
+    for variant_id in cfg.algorithms:
+        if variant_id not in cfg.variants:
+            raise ValueError(f"algorithms contains {variant_id!r}, which is not in variants ({sorted(cfg.variants)})")
+        overrides = list(cfg.variants[variant_id].overrides)
+        algo = next((o.split("=", 1)[1] for o in overrides if o.startswith("algo=")), "sac_pp")
+        for seed in cfg.seeds:
+            run = Run(variant_id, seed, out_dir / "runs" / f"{variant_id}_s{seed}", [])
+            run.overrides = [
+                *overrides,
+                *cfg.algo_overrides.get(algo, []),
+                *cfg.train_overrides,
+                f"seed={seed}",
+                f"train.total_frames={cfg.total_frames}",
+                f"logger={cfg.logger}",
+                f"logger.group={cfg.name}",
+                f"run_name={run.name}",
+                f"threads={cfg.threads}",
+                f"device={cfg.device}",
+                "train.progress=false",
+            ]
+            runs.append(run)
+    return runs
+
+
+def defining(overrides: list[str]) -> set[str]:
+    return {o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in IGNORED_OVERRIDES}
+
+
+def run_cli(module: str, args: list[str], cfg: Fig2Config, log_path: Path) -> float:
+    """``python -m <module> <args>`` with ``cfg.threads`` threads; its output goes to ``log_path``."""
+    threads = str(cfg.threads)
+    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+    start = time.perf_counter()
+    result = subprocess.run(
+        [sys.executable, "-m", module, *args],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=cfg.run_timeout_s,
+    )
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    log_path.write_text(f"$ python -m {module} {' '.join(args)}\n{result.stdout}\n{result.stderr}")
+    if result.returncode != 0:
+        raise RuntimeError(
+            f"python -m {module} failed (exit {result.returncode}); see {log_path}:\n{result.stderr[-2000:]}"
+        )
+    return time.perf_counter() - start
+
+
+def check_settings(run: Run) -> None:
+    """Refuse to reuse a run folder trained with other settings than the ones planned for it."""
+    trained = OmegaConf.load(run.run_dir / ".hydra" / "overrides.yaml")
+    differs = defining([str(o) for o in trained]) ^ defining(run.overrides)
+    if differs:
+        raise RuntimeError(
+            f"{run.run_dir} was trained with other settings (differing overrides: {sorted(differs)}); delete it or choose another out_dir"
+        )
+
+
+def train(run: Run, cfg: Fig2Config, out_dir: Path) -> dict[str, Any]:
+    """Train ``run`` unless it has finished; an interrupted run resumes from its last checkpoint."""
+    log_path = out_dir / "logs" / f"{run.name}_train.log"
+    if (run.run_dir / "eval_summary.json").exists():
+        check_settings(run)
+        log.info("reusing %s (eval_summary.json exists)", run.name)
+        return {"trained": False}
+    if (run.run_dir / "checkpoints" / "latest.pt").exists():
+        check_settings(run)
+        log.info("resuming the unfinished run %s", run.name)
+        shutil.rmtree(run.run_dir / "evaluation", ignore_errors=True)  # it evaluated an older checkpoint
+        try:  # the run's own config.yaml drives it; its .hydra/ keeps the original overrides
+            wall_s = run_cli(
+                "uavbls.train",
+                [f"resume={run.run_dir}", f"hydra.run.dir={run.run_dir}", "hydra.output_subdir=null"],
+                cfg,
+                log_path,
+            )
+            log.info("finished %s in %.1f s", run.name, wall_s)
+            return {"trained": True, "wall_s": wall_s, "resumed": True}
+        except RuntimeError as error:
+            log.warning("could not resume %s (%s); training it again", run.name, str(error).splitlines()[0])
+    if run.run_dir.exists():
+        log.info("removing the unfinished run %s", run.run_dir)
+        shutil.rmtree(run.run_dir)
+    log.info("training %s: python -m uavbls.train %s", run.name, " ".join(run.overrides))
+    wall_s = run_cli("uavbls.train", [*run.overrides, f"hydra.run.dir={run.run_dir}"], cfg, log_path)
+    log.info("trained %s in %.1f s", run.name, wall_s)
+    return {"trained": True, "wall_s": wall_s}
+
+
+# ---------------------------------------------------------------------------- 2. evaluate
+def evaluate_run(run: Run, cfg: Fig2Config, out_dir: Path) -> dict[str, Any]:
+    path = run.run_dir / "evaluation" / "eval_summary.json"
+    if path.exists():
+        done = json.loads(path.read_text())
+        trained = json.loads((run.run_dir / "eval_summary.json").read_text())
+        if (
+            (done["frames"], done["updates"]) == (trained["frames"], trained["updates"])
+            and done["eval_seed"] == cfg.eval_seed
+            and len(done["per_episode"][OBJECTIVE]) == cfg.eval_episodes
+            and Path(done["checkpoint"]).stem == Path(cfg.checkpoint).stem
+        ):
+            log.info("reusing the evaluation of %s", run.name)
+            return done
+    args = [
+        f"run_dir={run.run_dir}",
+        f"episodes={cfg.eval_episodes}",
+        f"seed={cfg.eval_seed}",
+        f"checkpoint={cfg.checkpoint}",
+        f"device={cfg.device}",
+    ]
+    wall_s = run_cli("uavbls.evaluate", args, cfg, out_dir / "logs" / f"{run.name}_eval.log")
+    log.info("evaluated %s in %.1f s", run.name, wall_s)
+    return json.loads(path.read_text())
+
+
+def baseline_env(runs: list[Run], cfg: Fig2Config) -> UavBlsEnv:
+    """The env every run was trained on (checked to be one), batched over the evaluation episodes."""
+    configs = {run.name: to_config(load_run_config(run.run_dir)) for run in runs}
+    envs = {name: OmegaConf.to_yaml(OmegaConf.structured(c.env)) for name, c in configs.items()}
+    first = runs[0].name
+    for name, env_yaml in envs.items():
+        if env_yaml != envs[first]:
+            raise RuntimeError(f"runs {first} and {name} were trained on different envs; every policy must share one")
+    return UavBlsEnv(configs[first].env, batch_size=cfg.eval_episodes, seed=configs[first].seed)
+
+
+def evaluate_baselines(env: UavBlsEnv, cfg: Fig2Config) -> dict[str, list[dict[str, Any]]]:
+    results: dict[str, list[dict[str, Any]]] = {}
+    for baseline_id, spec in cfg.baselines.items():
+        results[baseline_id] = []
+        for seed in cfg.seeds if spec.seeded else [None]:
+            kwargs = dict(spec.kwargs) | ({"seed": seed} if seed is not None else {})
+            summary, per_episode, trajectory = evaluate(
+                env, make_baseline(spec.name, env, **kwargs), seed=cfg.eval_seed
+            )
+            results[baseline_id].append(
+                {"seed": seed, "metrics": summary, "per_episode": per_episode, "trajectory": trajectory}
+            )
+        log.info(
+            "evaluated baseline %s: episode reward %.2f",
+            baseline_id,
+            np.mean([r["metrics"]["eval/episode_reward"] for r in results[baseline_id]]),
+        )
+    return results
+
+
+# ---------------------------------------------------------------------------- 3. statistics
+@dataclass
+class Policy:
+    """Everything measured about one policy: a (runs, episodes) score matrix per metric."""
+
+    id: str
+    label: str
+    kind: str  # "learning" | "baseline"
+    scores: dict[str, np.ndarray]
+    trajectory: dict[str, Any]
+    seeds: list[int | None]
+    curves: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # (steps, train/episode_reward) per run
+
+
+def collect(
+    cfg: Fig2Config, runs: list[Run], evaluations: dict[str, dict], baselines: dict[str, list[dict]]
+) -> list[Policy]:
+    policies = []
+    for variant_id in cfg.algorithms:
+        mine = [run for run in runs if run.variant == variant_id]
+        results = [evaluations[run.name] for run in mine]
+        curves = []
+        for run in mine:
+            points = [
+                (r["step"], r[CURVE_KEY])
+                for r in read_metrics(run.run_dir)
+                if isinstance(r.get(CURVE_KEY), (int, float))
+            ]
+            if points:
+                steps, values = zip(*points)
+                curves.append((np.asarray(steps, dtype=float), np.asarray(values, dtype=float)))
+        policies.append(
+            Policy(
+                variant_id,
+                cfg.variants[variant_id].label,
+                "learning",
+                score_matrices(results),
+                results[0]["trajectory"],
+                [r.seed for r in mine],
+                curves,
+            )
+        )
+    for baseline_id, results in baselines.items():
+        spec = cfg.baselines[baseline_id]
+        policies.append(
+            Policy(
+                baseline_id,
+                spec.label,
+                "baseline",
+                score_matrices(results),
+                results[0]["trajectory"],
+                [r["seed"] for r in results],
+            )
+        )
+    return policies
+
+
+def score_matrices(results: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    return {key: np.array([r["per_episode"][key] for r in results], dtype=float) for key in (OBJECTIVE, *PANELS)}
+
+
+def learning_curves(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator) -> dict[str, Any]:
+    """Each run's ``train/episode_reward`` interpolated on one step grid over the range every run
+    covers; mean and bootstrap interval across seeds at each grid point."""
+    learned = [p for p in policies if p.curves]
+    if not learned:
+        return {"steps": [], "policies": {}}
+    low = max(steps[0] for p in learned for steps, _ in p.curves)
+    high = min(steps[-1] for p in learned for steps, _ in p.curves)
+    grid = np.linspace(low, high, cfg.curve_points) if high > low else np.array([high])
+    out: dict[str, Any] = {"steps": grid.tolist(), "policies": {}}
+    for policy in learned:
+        values = np.stack([np.interp(grid, steps, rewards) for steps, rewards in policy.curves])
+        mean, lo, hi = bootstrap_ci(values, confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng)
+        out["policies"][policy.id] = {
+            "mean": np.atleast_1d(mean).tolist(),
+            "low": np.atleast_1d(lo).tolist(),
+            "high": np.atleast_1d(hi).tolist(),
+            "runs": len(values),
+        }
+    return out
+
+
+def as_dict(interval: Interval) -> dict[str, float]:
+    return {"estimate": float(interval.estimate), "low": float(interval.low), "high": float(interval.high)}
+
+
+def statistics(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator) -> dict[str, Any]:
+    means = {
+        p.id: {
+            key: as_dict(
+                hierarchical_bootstrap_ci(p.scores[key], confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng)
+            )
+            for key in (OBJECTIVE, *PANELS)
+        }
+        for p in policies
+    }
+    iqms = {
+        p.id: as_dict(
+            stratified_bootstrap_ci(
+                p.scores[OBJECTIVE], stat=iqm, confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng
+            )
+        )
+        for p in policies
+    }
+    by_id = {p.id: p for p in policies}
+    improvement = {}
+    if cfg.reference in by_id:
+        reference = by_id[cfg.reference].scores[OBJECTIVE]
+        for p in policies:
+            if p.id != cfg.reference:
+                interval = stratified_bootstrap_ci(
+                    reference,
+                    p.scores[OBJECTIVE],
+                    stat=probability_of_improvement,
+                    confidence=cfg.confidence,
+                    n_boot=cfg.n_boot,
+                    rng=rng,
+                )
+                improvement[p.id] = as_dict(interval)
+    return {"means": means, "iqm": iqms, "probability_of_improvement": improvement}
+
+
+# ---------------------------------------------------------------------------- 4. outputs
+def plot_figures(
+    policies: list[Policy], curves: dict[str, Any], stats: dict[str, Any], cfg: Fig2Config, out_dir: Path
+) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    learned = [p for p in policies if p.kind == "learning"]
+    fixed = [p for p in policies if p.kind == "baseline"]
+    colors = {p.id: plt.cm.tab10(i % 10) for i, p in enumerate(learned)}
+    colors.update({p.id: plt.cm.Greys(0.3 + 0.55 * j / max(1, len(fixed) - 1)) for j, p in enumerate(fixed)})
+    labels = {p.id: p.label for p in policies}
+
+    def curve_panel(ax):
+        steps = np.asarray(curves["steps"])
+        for policy_id, c in curves["policies"].items():
+            ax.plot(
+                steps,
+                c["mean"],
+                color=colors[policy_id],
+                label=labels[policy_id],
+                marker="." if len(steps) < 3 else None,
+            )
+            ax.fill_between(steps, c["low"], c["high"], color=colors[policy_id], alpha=0.2)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("training episode reward")
+        ax.set_title(f"(a) cumulative reward (mean, {cfg.confidence:.0%} bootstrap CI over seeds)", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+
+    def bar_panel(ax, key):
+        est = [stats["means"][p.id][key]["estimate"] for p in policies]
+        err = np.array(
+            [
+                [e - stats["means"][p.id][key]["low"], stats["means"][p.id][key]["high"] - e]
+                for p, e in zip(policies, est)
+            ]
+        ).T
+        edges = ["k" if p.kind == "baseline" else "none" for p in policies]
+        ax.bar(range(len(policies)), est, yerr=err, color=[colors[p.id] for p in policies], edgecolor=edges, capsize=3)
+        ax.set_xticks(range(len(policies)), [p.label for p in policies], rotation=60, ha="right", fontsize=7)
+        ax.set_title(PANELS[key][0], fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+
+    written = []
+    fig = plt.figure(figsize=(18, 4.8))
+    grid = fig.add_gridspec(1, 4, width_ratios=[1.9, 1, 1, 1])
+    curve_panel(fig.add_subplot(grid[0]))
+    for i, key in enumerate(PANELS):
+        bar_panel(fig.add_subplot(grid[i + 1]), key)
+    fig.suptitle(
+        f"{cfg.name}: {cfg.total_frames} frames × {len(cfg.seeds)} seeds; bars: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}), "
+        f"mean with {cfg.confidence:.0%} bootstrap CI over runs and episodes; grey = non-learning",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(out_dir / "fig2.png", dpi=130)
+    plt.close(fig)
+    written.append(out_dir / "fig2.png")
+    for panel, panel_key in zip("abcd", [None, *PANELS]):
+        fig, ax = plt.subplots(figsize=(7, 4.5) if panel_key is None else (5, 4.5))
+        if panel_key is None:
+            curve_panel(ax)
+        else:
+            bar_panel(ax, panel_key)
+        fig.tight_layout()
+        fig.savefig(out_dir / f"fig2{panel}.png", dpi=130)
+        plt.close(fig)
+        written.append(out_dir / f"fig2{panel}.png")
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 0.45 * len(policies) + 1.6))
+    for ax, values, title in (
+        (left, stats["iqm"], f"IQM of the eval episode reward ({cfg.confidence:.0%} stratified bootstrap CI)"),
+        (right, stats["probability_of_improvement"], f"P({labels.get(cfg.reference, cfg.reference)} > policy)"),
+    ):
+        ids = [p.id for p in policies if p.id in values]
+        est = np.array([values[i]["estimate"] for i in ids])
+        err = np.array(
+            [[values[i]["estimate"] - values[i]["low"], values[i]["high"] - values[i]["estimate"]] for i in ids]
+        ).T
+        for row, policy_id in enumerate(ids):  # rliable style: the estimate and its interval
+            ax.errorbar(
+                est[row],
+                row,
+                xerr=err[:, row : row + 1],
+                fmt="o",
+                color=colors[policy_id],
+                ecolor=colors[policy_id],
+                elinewidth=6,
+                capsize=0,
+                markeredgecolor="k",
+            )
+        ax.set_yticks(range(len(ids)), [labels[i] for i in ids], fontsize=8)
+        ax.invert_yaxis()
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3, axis="x")
+    right.axvline(0.5, color="k", ls="--", lw=0.8)
+    right.set_xlim(-0.02, 1.02)
+    fig.tight_layout()
+    fig.savefig(out_dir / "aggregates.png", dpi=130)
+    plt.close(fig)
+    written.append(out_dir / "aggregates.png")
+
+    trajectories = out_dir / "trajectories"
+    trajectories.mkdir(exist_ok=True)
+    for p in policies:
+        seed = f", seed {p.seeds[0]}" if p.kind == "learning" else ""
+        written.append(
+            plot_trajectory(
+                p.trajectory,
+                trajectories / f"{p.id}.png",
+                title=f"{p.label}{seed}: held-out episode 0 (seed {cfg.eval_seed})",
+            )
+        )
+    return written
+
+
+def write_tables(
+    policies: list[Policy],
+    curves: dict[str, Any],
+    stats: dict[str, Any],
+    cfg: Fig2Config,
+    out_dir: Path,
+    extra: dict[str, Any],
+) -> None:
+    rows = []
+    for policy_id, c in curves["policies"].items():
+        for step, mean, lo, hi in zip(curves["steps"], c["mean"], c["low"], c["high"]):
+            rows.append(["fig2a", policy_id, CURVE_KEY, step, mean, lo, hi, c["runs"], ""])
+    for p in policies:
+        runs, episodes = p.scores[OBJECTIVE].shape
+        for figure, key in (("fig2b", "data_bits"), ("fig2c", "energy_J"), ("fig2d", "fairness"), ("table", OBJECTIVE)):
+            m = stats["means"][p.id][key]
+            rows.append([figure, p.id, f"eval/{key}", "", m["estimate"], m["low"], m["high"], runs, episodes])
+        m = stats["iqm"][p.id]
+        rows.append(
+            ["aggregates", p.id, f"iqm/eval/{OBJECTIVE}", "", m["estimate"], m["low"], m["high"], runs, episodes]
+        )
+        if p.id in stats["probability_of_improvement"]:
+            m = stats["probability_of_improvement"][p.id]
+            rows.append(
+                [
+                    "aggregates",
+                    p.id,
+                    f"probability_of_improvement/{cfg.reference}>policy",
+                    "",
+                    m["estimate"],
+                    m["low"],
+                    m["high"],
+                    runs,
+                    episodes,
+                ]
+            )
+    with open(out_dir / "results.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["figure", "policy", "metric", "step", "estimate", "ci_low", "ci_high", "runs", "episodes"])
+        writer.writerows(rows)
+
+    result = {
+        "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True),
+        "policies": {
+            p.id: {
+                "label": p.label,
+                "kind": p.kind,
+                "seeds": p.seeds,
+                "per_run_mean": {key: p.scores[key].mean(axis=1).tolist() for key in p.scores},
+                "per_episode": {key: p.scores[key].tolist() for key in p.scores},
+            }
+            for p in policies
+        },
+        "learning_curves": curves,
+        **stats,
+        **extra,
+    }
+    (out_dir / "results.json").write_text(json.dumps(result, indent=1))
+
+    def cell(m: dict[str, float], scale: float = 1.0, digits: int = 2) -> str:
+        return f"{m['estimate'] * scale:.{digits}f} [{m['low'] * scale:.{digits}f}, {m['high'] * scale:.{digits}f}]"
+
+    reference = next((p.label for p in policies if p.id == cfg.reference), cfg.reference)
+    lines = [
+        f"# {cfg.name}: Fig. 2 of the paper, regenerated",
+        "",
+        f"Regenerate with `python -m experiments.paper_fig2 {extra['overrides']}`. "
+        f"Learning policies: {cfg.total_frames} training frames × seeds {list(cfg.seeds)}, checkpoint `{cfg.checkpoint}`. "
+        f"Every policy is evaluated on the same {cfg.eval_episodes} held-out episodes (episode seed {cfg.eval_seed}).",
+        "",
+        f"Cells: estimate [{cfg.confidence:.0%} percentile bootstrap interval]. Means per episode resample runs and then episodes within "
+        "runs; the IQM and the probability of improvement use rliable's stratified bootstrap (runs resampled within each held-out "
+        "episode). A deterministic baseline is one run, so its IQM interval is a point.",
+        "",
+        f"| policy | kind | runs | episode reward | {' | '.join(PANELS[k][1] for k in PANELS)} | IQM reward | P({reference} > policy) |",
+        "|---|---|---|---|" + "---|" * len(PANELS) + "---|---|",
+    ]
+    for p in policies:
+        m = stats["means"][p.id]
+        poi = stats["probability_of_improvement"].get(p.id)
+        lines.append(
+            f"| {p.label} | {p.kind} | {p.scores[OBJECTIVE].shape[0]} | {cell(m[OBJECTIVE])} | "
+            + " | ".join(cell(m[k], PANELS[k][2]) for k in PANELS)
+            + f" | {cell(stats['iqm'][p.id])} | {cell(poi) if poi else '—'} |"
+        )
+    lines += [
+        "",
+        "![Fig. 2](fig2.png)",
+        "",
+        "![aggregates](aggregates.png)",
+        "",
+        "Trajectories (held-out episode 0): " + ", ".join(f"[{p.label}](trajectories/{p.id}.png)" for p in policies),
+        "",
+    ]
+    (out_dir / "results.md").write_text("\n".join(lines))
+
+
+# ---------------------------------------------------------------------------- main
+def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, Any]:
+    torch.set_num_threads(cfg.threads)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    runs = plan_runs(cfg, out_dir)
+    log.info(
+        "%d runs (%s × seeds %s, %d frames each) into %s",
+        len(runs),
+        ", ".join(cfg.algorithms),
+        list(cfg.seeds),
+        cfg.total_frames,
+        out_dir,
+    )
+    training = {run.name: train(run, cfg, out_dir) for run in runs}
+    evaluations = {run.name: evaluate_run(run, cfg, out_dir) for run in runs}
+    baselines = evaluate_baselines(baseline_env(runs, cfg), cfg)
+    policies = collect(cfg, runs, evaluations, baselines)
+    rng = np.random.default_rng(cfg.stats_seed)
+    curves = learning_curves(policies, cfg, rng)
+    stats = statistics(policies, cfg, rng)
+    timings = {
+        name: {
+            "trained_now": t["trained"],
+            "pipeline_wall_s": t.get("wall_s"),
+            "train_loop_wall_s": json.loads((run.run_dir / "eval_summary.json").read_text())["wall_time_s"],
+        }
+        for run in runs
+        for name, t in [(run.name, training[run.name])]
+    }
+    figures = plot_figures(policies, curves, stats, cfg, out_dir)
+    write_tables(policies, curves, stats, cfg, out_dir, {"overrides": overrides, "timings": timings})
+    log.info(
+        "wrote %s, results.csv, results.json, results.md and %d figures in %.0f s",
+        out_dir,
+        len(figures),
+        time.perf_counter() - start,
+    )
+    return stats
+
+
+@hydra.main(config_path="../conf/fig2", config_name="paper_fig2", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
+    config = OmegaConf.to_object(cfg)
+    assert isinstance(config, Fig2Config)
+    overrides = " ".join(HydraConfig.get().overrides.task)
+    run_pipeline(config, Path(config.out_dir).resolve(), overrides)
+
+
+if __name__ == "__main__":
+    main()

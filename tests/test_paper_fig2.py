@@ -1,0 +1,101 @@
+"""The Fig. 2 reproduction pipeline: its profiles compose, and the tiny one runs end to end through
+the real CLIs, writes every output, and reuses its runs when started again."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+
+import pytest
+from conftest import REPO, run_cli
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+sys.path.insert(0, str(REPO))
+from experiments.paper_fig2 import Fig2Config, check_settings, plan_runs
+
+FIG2_CONF = REPO / "conf" / "fig2"
+OUTPUTS = (
+    "fig2.png",
+    "fig2a.png",
+    "fig2b.png",
+    "fig2c.png",
+    "fig2d.png",
+    "aggregates.png",
+    "results.csv",
+    "results.json",
+    "results.md",
+    "paper_fig2.log",
+)
+
+
+def compose_fig2(overrides: list[str]) -> Fig2Config:
+    with initialize_config_dir(config_dir=str(FIG2_CONF), version_base="1.3"):
+        config = OmegaConf.to_object(compose("paper_fig2", overrides=overrides))
+    assert isinstance(config, Fig2Config)
+    return config
+
+
+@pytest.mark.parametrize("profile", ["tiny", "quick", "full"])
+def test_every_profile_composes_and_plans_identical_budgets(profile, tmp_path):
+    config = compose_fig2([f"profile={profile}"])
+    assert config.name == f"paper_fig2-{profile}"
+    runs = plan_runs(config, tmp_path)
+    assert len(runs) == len(config.algorithms) * len(config.seeds)
+    for run in runs:
+        assert f"train.total_frames={config.total_frames}" in run.overrides
+        assert f"logger.group={config.name}" in run.overrides and "threads=1" in run.overrides
+    if profile != "tiny":
+        assert len(config.seeds) >= (3 if profile == "quick" else 5)
+        assert {"sac_pp", "sac", "tqc", "td3", "ppo", "sac_per", "sac_performer"} <= set(config.algorithms)
+        by_name = {run.name: run.overrides for run in runs}
+        assert {"algo=sac", "replay=prioritized"} <= set(by_name["sac_per_s0"])
+        assert {"algo=sac", "model.actor=performer"} <= set(by_name["sac_performer_s0"])
+
+
+def test_a_typo_in_the_pipeline_config_fails_at_composition():
+    with pytest.raises(Exception, match="seedz"):
+        compose_fig2(["profile=tiny", "seedz=[1]"])
+
+
+@pytest.mark.slow
+def test_tiny_profile_runs_end_to_end_and_reuses_its_runs(tmp_path):
+    out = tmp_path / "fig2"
+    args = ["profile=tiny", f"out_dir={out}"]
+    first = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=240)
+    assert first.returncode == 0, first.stderr[-3000:]
+    for name in OUTPUTS:
+        assert (out / name).exists(), name
+    results = json.loads((out / "results.json").read_text())
+    policies = results["policies"]
+    assert {"sac_pp", "sac", "random", "hover", "sweep", "greedy", "tour"} <= set(policies)
+    for run in ("sac_pp_s0", "sac_pp_s1", "sac_s0", "sac_s1"):
+        assert (out / "runs" / run / "eval_summary.json").exists()
+        evaluation = json.loads((out / "runs" / run / "evaluation" / "eval_summary.json").read_text())
+        assert evaluation["eval_seed"] == 20_250_702 and len(evaluation["per_episode"]["episode_reward"]) == 4
+    for policy_id in policies:
+        assert (out / "trajectories" / f"{policy_id}.png").exists()
+    assert len(results["learning_curves"]["steps"]) == 10 and set(results["learning_curves"]["policies"]) == {
+        "sac_pp",
+        "sac",
+    }
+    assert set(results["probability_of_improvement"]) == set(policies) - {"sac_pp"}
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["figure"] for r in rows} == {"fig2a", "fig2b", "fig2c", "fig2d", "table", "aggregates"}
+    assert all(float(r["ci_low"]) <= float(r["estimate"]) + 1e-9 <= float(r["ci_high"]) + 2e-9 for r in rows)
+    table = (out / "results.md").read_text()
+    assert "| SAC-PP | learning | 2 |" in table and "| Tour | baseline | 1 |" in table
+
+    stamps = {p: p.stat().st_mtime_ns for p in sorted((out / "runs").glob("*/**/eval_summary.json"))}
+    again = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=120)
+    assert again.returncode == 0, again.stderr[-3000:]
+    log = again.stdout + again.stderr
+    assert log.count("reusing ") == 8 and "training " not in log  # 4 runs and their 4 evaluations
+    assert stamps == {p: p.stat().st_mtime_ns for p in stamps}, "a finished run or evaluation was redone"
+
+    # A finished run is never reused for other settings.
+    changed = plan_runs(compose_fig2([*args, "total_frames=512"]), out)[0]
+    with pytest.raises(RuntimeError, match="other settings"):
+        check_settings(changed)
