@@ -36,7 +36,9 @@ def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dic
     except pickle.UnpicklingError as error:
         code = next((line.strip() for line in str(error).splitlines() if "GLOBAL" in line), None)
         if code is None:
-            raise CheckpointError(f"{path} is not a readable checkpoint (corrupt, truncated, or not a torch tensor file)") from None
+            raise CheckpointError(
+                f"{path} is not a readable checkpoint (corrupt, truncated, or not a torch tensor file)"
+            ) from None
         raise CheckpointError(
             f"{path} was refused: it references code ({code}); checkpoints may hold only tensors and plain "
             "containers, and nothing from this file was run"
@@ -78,16 +80,21 @@ def restore_rng_state(state: dict[str, Any], env_generator: torch.Generator) -> 
 
 
 def save_replay(buffer, directory: Path) -> None:
-    """Dump the buffer's storage, sampler (PER priorities) and writer with TorchRL's memmap+JSON
-    format, swapping the directory in whole so a crash never leaves a half-written copy."""
+    """Write the buffer's filled transitions (TensorDict memmap), its sampler (PER priorities) and
+    writer (cursor) with memmaps and JSON, swapping the directory in whole so a crash never
+    leaves a half-written copy. Only the filled part of the storage is written, not its capacity."""
     directory = Path(directory)
     tmp = directory.with_name(f".{directory.name}.tmp")
     old = directory.with_name(f".{directory.name}.old")
     for leftover in (tmp, old):
         if leftover.exists():
             shutil.rmtree(leftover)
-    for part in ("storage", "sampler", "writer"):
-        (tmp / part).mkdir(parents=True)
+    tmp.mkdir(parents=True)
+    filled = len(buffer)
+    if filled:
+        buffer.storage._storage[:filled].memmap(tmp / "storage")
+    for part in ("sampler", "writer"):
+        (tmp / part).mkdir()
         getattr(buffer, part).dumps(tmp / part)
     if directory.exists():
         os.replace(directory, old)
@@ -99,9 +106,16 @@ def save_replay(buffer, directory: Path) -> None:
 def load_replay(buffer, directory: Path) -> None:
     """Inverse of :func:`save_replay`. Reads memmaps and JSON only: TorchRL's whole-buffer
     ``loads`` also unpickles a file, which a shared checkpoint must never be trusted with."""
+    from tensordict import TensorDict
+
     directory = Path(directory)
     try:
-        for part in ("storage", "sampler", "writer"):
+        if (directory / "storage").exists():
+            transitions = TensorDict.load_memmap(directory / "storage")
+            buffer.storage.set(torch.arange(transitions.shape[0]), transitions.clone())
+        for part in ("sampler", "writer"):
             getattr(buffer, part).loads(directory / part)
     except (OSError, ValueError, KeyError, RuntimeError) as error:
-        raise CheckpointError(f"the replay buffer in {directory} cannot be restored: {str(error).splitlines()[0]}") from None
+        raise CheckpointError(
+            f"the replay buffer in {directory} cannot be restored: {str(error).splitlines()[0]}"
+        ) from None

@@ -18,6 +18,7 @@ from typing import Any
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
@@ -140,7 +141,14 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
     next_eval = (agent.frames // train_cfg.eval_every_frames + 1) * train_cfg.eval_every_frames
     next_checkpoint = (agent.frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
     start, start_frames = time.perf_counter(), agent.frames
-    bar = tqdm(total=train_cfg.total_frames, initial=agent.frames, disable=not train_cfg.progress, unit="frame", dynamic_ncols=True, file=sys.stdout)
+    bar = tqdm(
+        total=train_cfg.total_frames,
+        initial=agent.frames,
+        disable=not train_cfg.progress,
+        unit="frame",
+        dynamic_ncols=True,
+        file=sys.stdout,
+    )
     try:
         for batch in collector:
             learn_metrics = agent.learn(batch)
@@ -167,7 +175,9 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
             # in lockstep with a fixed horizon), so a resumed run restarts from fresh episodes
             # exactly as the uninterrupted run does.
             if agent.frames >= next_checkpoint and bool(done[..., -1].all()):
-                next_checkpoint = (agent.frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
+                next_checkpoint = (
+                    agent.frames // train_cfg.checkpoint_every_frames + 1
+                ) * train_cfg.checkpoint_every_frames
                 checkpoint("latest.pt", last_eval.get("eval/episode_reward"), with_replay=True)
             bar.update(batch.numel())
             bar.set_postfix(
@@ -210,7 +220,9 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
     if train_cfg.plots:
         plots = run_dir / "plots"
         plots.mkdir(exist_ok=True)
-        plot_training_curve(read_metrics(run_dir), plots / "training_curve.png", title=f"{algo_name} (seed {config.seed})")
+        plot_training_curve(
+            read_metrics(run_dir), plots / "training_curve.png", title=f"{algo_name} (seed {config.seed})"
+        )
         plot_trajectory(trajectory, plots / "trajectory.png", title=f"{algo_name}: eval episode 0")
         logger.log_image("eval/trajectory", plots / "trajectory.png", step=agent.frames)
     logger.close()
@@ -248,13 +260,18 @@ def main(cfg: DictConfig) -> float:
             result = run(load_run_config(run_dir), run_dir, resume=True)
         else:
             result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
-    except (ConfigError, CheckpointError) as error:
-        print(f"Invalid configuration: {error}", file=sys.stderr)
-        sys.exit(2)
-    except NonFiniteError as error:
-        print(f"Training stopped: non-finite {error}. The last good checkpoint is checkpoints/latest.pt; "
-              "the state at the failure is checkpoints/diagnostic_nonfinite.pt.", file=sys.stderr)
-        sys.exit(3)
+    except (ConfigError, CheckpointError, NonFiniteError) as error:
+        if isinstance(error, NonFiniteError):
+            message = (
+                f"Training stopped: non-finite {error}. The last good checkpoint is checkpoints/latest.pt; "
+                "the state at the failure is checkpoints/diagnostic_nonfinite.pt."
+            )
+        else:
+            message = f"Invalid configuration: {error}"
+        print(message, file=sys.stderr)
+        if HydraConfig.get().mode == RunMode.MULTIRUN:
+            raise  # the launcher marks this job failed and the sweep's other jobs carry on
+        sys.exit(3 if isinstance(error, NonFiniteError) else 2)
     return float(result["metrics"]["eval/episode_reward"])
 
 
