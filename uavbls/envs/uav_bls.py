@@ -90,6 +90,7 @@ class UavBlsEnv(EnvBase):
         self._allocate_state()
         self._fixed_sensor_xy = self._initial_layout()
         self.sensor_xy_m[:] = self._fixed_sensor_xy
+        self._sensor_obs = (self.sensor_xy_m / self._area_m).flatten(-2)  # static within an episode
         self.set_seed(0 if seed is None else seed)
 
     # ------------------------------------------------------------------ specs and state
@@ -151,6 +152,7 @@ class UavBlsEnv(EnvBase):
         if self.config.layout == "resample" and self.config.sensor_positions_m is None:
             fresh = torch.rand(*self.sensor_xy_m.shape, generator=self._generator, device=self.device) * self._area_m
             self.sensor_xy_m[mask] = fresh[mask]
+            self._sensor_obs = (self.sensor_xy_m / self._area_m).flatten(-2)
         zeros_b = torch.zeros(self.batch_size, device=self.device)
         zeros_bn = torch.zeros(*self.batch_size, self.n_sensors, device=self.device)
         out = {key: zeros_b for key in SCALAR_METRICS}
@@ -179,8 +181,8 @@ class UavBlsEnv(EnvBase):
         tx_power_W = cfg.uav.tx_power_min_W + (action[..., 2] + 1.0) * 0.5 * (cfg.uav.tx_power_max_W - cfg.uav.tx_power_min_W)
 
         # WPT to the sensors within D_max (eqs. 1–2).
-        horizontal_m = torch.linalg.vector_norm(self.sensor_xy_m - new_xy.unsqueeze(-2), dim=-1)
-        dist_m = torch.sqrt(horizontal_m**2 + cfg.area.altitude_m**2)
+        offset_m = self.sensor_xy_m - new_xy.unsqueeze(-2)
+        dist_m = torch.sqrt((offset_m * offset_m).sum(dim=-1) + cfg.area.altitude_m**2)
         in_range = dist_m <= self.coverage_m
         received_W = physics.friis_received_power_W(
             tx_power_W.unsqueeze(-1),
@@ -263,7 +265,7 @@ class UavBlsEnv(EnvBase):
         area = self._area_m
         parts = [
             self.uav_xy_m / area,
-            (self.sensor_xy_m / area).flatten(-2),
+            self._sensor_obs,
             (self.queue_bits <= 0).float(),  # f_i = 1 once all of sensor i's data is uploaded
         ]
         if self.layout.rich:
