@@ -57,6 +57,8 @@ def test_sac_pp_uses_prioritized_replay_with_importance_weights(compose_config):
     assert "priority_weight" in sample.keys()
     weights = sample["priority_weight"]
     assert (weights > 0).all() and (weights <= 1 + 1e-6).all() and weights.std() > 0, "priorities were never written back"
+    metrics = collect(config, env, agent, batches=1)[-1][1]
+    assert metrics["per_mean_priority"] > 0 and torch.isfinite(metrics["per_mean_priority"])
     # β is annealed from beta_init towards beta_final as frames accumulate.
     assert config.replay.beta_init < agent.buffer.sampler.beta <= config.replay.beta_final
 

@@ -23,3 +23,13 @@ def make_replay_buffer(replay: ReplayConfig, kind: str, *, batch_size: int, devi
         return TensorDictReplayBuffer(storage=storage, batch_size=batch_size)
     sampler = make_prioritized_sampler(replay.capacity, replay.alpha, replay.beta_init, replay.eps, backend=replay.sum_tree)
     return TensorDictReplayBuffer(storage=storage, sampler=sampler, priority_key="td_error", batch_size=batch_size)
+
+
+def mean_priority(buffer: TensorDictReplayBuffer) -> float:
+    """Mean stored PER priority (|δ| + ε)^α over the filled buffer, for either sampler backend."""
+    sampler, filled = buffer.sampler, len(buffer)
+    if filled == 0:
+        return float("nan")
+    if hasattr(sampler, "_priority"):  # uavbls.replay_sampler.TorchPrioritizedSampler
+        return float(sampler._priority[:filled].double().mean())
+    return float(sampler._sum_tree.query(0, filled)) / filled

@@ -22,7 +22,7 @@ from torchrl.objectives import LossModule, SoftUpdate
 from uavbls.envs.config import require
 from uavbls.models.networks import ObservationLayout
 from uavbls.models.performer import redraw_favor_features
-from uavbls.replay import make_replay_buffer
+from uavbls.replay import make_replay_buffer, mean_priority
 
 if TYPE_CHECKING:
     from uavbls.config import Config
@@ -188,4 +188,5 @@ class OffPolicyAlgorithm(Algorithm):
         out = {key: value / counts[key] for key, value in totals.items()}
         if prioritized:
             out["per_beta"] = torch.tensor(self.buffer.sampler.beta)
+            out["per_mean_priority"] = torch.tensor(mean_priority(self.buffer))
         return out
