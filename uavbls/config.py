@@ -137,7 +137,10 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when available) | "cpu" | "cuda" | "cuda:N"
-    threads: int | None = None  # torch intra-op threads; None keeps torch's default
+    # torch intra-op threads. 1 by default: the networks are small, so a second thread gains
+    # little, while a core busy with another job stalls every parallel op (measured: a default
+    # run beside other jobs made 64 frames/s with 1 thread and 6 with 2). None = all cores.
+    threads: int | None = 1
     run_name: str | None = None  # wandb run name; None = "<algo>-s<seed>"
     resume: str | None = None  # a run folder to continue from its checkpoints/latest.pt
 
