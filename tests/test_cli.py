@@ -40,8 +40,9 @@ def test_every_algorithm_trains_through_the_cli_and_writes_its_run_folder(tmp_pa
     assert str(run_dir) in result.stdout, "the run folder is not printed"
 
 
-def test_evaluate_reloads_a_run_on_held_out_seeds(tmp_path):
-    run_dir, _ = train(tmp_path, "sac_pp")
+@pytest.mark.parametrize("algo", ["sac_pp", "ppo"])
+def test_evaluate_reloads_a_run_on_held_out_seeds(tmp_path, algo):
+    run_dir, _ = train(tmp_path, algo)
     result = run_cli("uavbls.evaluate", [f"run_dir={run_dir}", "episodes=3", "seed=5"], cwd=REPO)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "evaluation" / "eval_summary.json").read_text())

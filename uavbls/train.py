@@ -60,7 +60,8 @@ def resolved_config(cfg: DictConfig, choices: Choices) -> DictConfig:
     resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     assert isinstance(resolved, DictConfig)
     resolved.model.actor = choices.actor
-    resolved.replay.kind = choices.replay
+    if choices.replay != "none":  # on-policy algorithms keep "auto": they have no buffer to name
+        resolved.replay.kind = choices.replay
     resolved.resume = None
     return resolved
 
