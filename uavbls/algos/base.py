@@ -123,8 +123,10 @@ class Algorithm(ABC):
         if self.actor_kind == "performer" and redraw_every and self.updates % redraw_every == 0:
             redraw_favor_features(self.actor)  # in place: the collector's policy is this very module
 
-    def _clip_and_step(self, optimizers: list[torch.optim.Optimizer], parameters: list[torch.Tensor]) -> None:
+    def _clip_and_step(self, optimizers: list[torch.optim.Optimizer]) -> None:
+        """Clip the gradient norm of the optimizers' parameters (when configured), then step them."""
         if self.algo.max_grad_norm is not None:
+            parameters = [p for optimizer in optimizers for group in optimizer.param_groups for p in group["params"]]
             torch.nn.utils.clip_grad_norm_(parameters, self.algo.max_grad_norm)
         for optimizer in optimizers:
             optimizer.step()

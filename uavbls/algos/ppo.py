@@ -99,7 +99,7 @@ class Ppo(Algorithm):
                 total = sum(value for key, value in losses.items() if key.startswith("loss_"))
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
-                self._clip_and_step([self.optimizer], list(self.loss_module.parameters()))
+                self._clip_and_step([self.optimizer])
                 for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction"):
                     if key in losses.keys():
                         totals[key] = totals.get(key, 0.0) + losses[key].detach().float().mean()

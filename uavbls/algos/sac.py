@@ -85,6 +85,6 @@ class Sac(OffPolicyAlgorithm):
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
         total.backward()
-        self._clip_and_step(list(self.optimizers.values()), list(self.loss_module.parameters()))
+        self._clip_and_step(list(self.optimizers.values()))
         self.target_updater.step()
         return {key: losses[key].detach() for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")}

@@ -78,13 +78,13 @@ class Td3(OffPolicyAlgorithm):
         sample.set("td_error", meta["td_error"].detach().max(0)[0])
         critic_opt.zero_grad(set_to_none=True)
         loss_q.backward()
-        self._clip_and_step([critic_opt], list(self.loss_module.qvalue_network_params.flatten_keys().values()))
+        self._clip_and_step([critic_opt])
         metrics = {"loss_qvalue": loss_q.detach()}
         if (self.updates + 1) % self.algo.policy_delay == 0:
             loss_actor, _ = self.loss_module.actor_loss(sample)
             actor_opt.zero_grad(set_to_none=True)
             loss_actor.backward()
-            self._clip_and_step([actor_opt], list(self.loss_module.actor_network_params.flatten_keys().values()))
+            self._clip_and_step([actor_opt])
             self.target_updater.step()
             metrics["loss_actor"] = loss_actor.detach()
         return metrics
