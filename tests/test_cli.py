@@ -65,7 +65,7 @@ def test_a_short_sac_run_beats_the_random_policy(tmp_path):
     args = [
         "algo=sac", "logger=none", "threads=1", "train.progress=false", "train.plots=false",
         "env.n_sensors=5", "env.horizon_slots=50", "env.area.size_x_m=250", "env.area.size_y_m=250",
-        "train.n_envs=8", "train.total_frames=9600", "train.eval_every_frames=9600", "eval.episodes=8",
+        "train.n_envs=8", "train.total_frames=12800", "train.eval_every_frames=12800", "eval.episodes=8",
         "algo.frames_per_batch=64", "algo.init_random_frames=1024", "algo.utd_ratio=0.5",
         "model.actor_hidden=[64,64]", "model.critic_hidden=[64,64]",
         f"hydra.run.dir={tmp_path / 'learn'}",

@@ -21,6 +21,7 @@ from omegaconf import OmegaConf
 
 sys.path.insert(0, str(REPO))
 from experiments.sweep_pareto import NO_SUMMARY, NOT_STARTED, non_dominated, report
+from uavbls.config import Config
 
 HAS_OPTUNA = importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is not None
 needs_optuna = pytest.mark.skipif(
@@ -45,7 +46,8 @@ def grid_size(params) -> int:
 def test_no_sweep_by_default():
     cfg = compose_with_hydra([])
     assert cfg.hydra.runtime.choices.sweep is None
-    assert cfg.logger.group is None and cfg.threads is None and not cfg.hydra.sweeper.params
+    assert cfg.logger.group is None and not cfg.hydra.sweeper.params
+    assert cfg.threads == Config().threads  # the schema default, untouched by any sweep file
 
 
 def test_reward_weights_sweep_composes():
