@@ -136,3 +136,14 @@ def test_an_unreachable_wandb_server_does_not_stop_training(tmp_path):
     assert "wandb could not start" in result.stderr
     assert (run_dir / "eval_summary.json").exists() and read_metrics(run_dir)
     assert time.time() - start < 120
+
+
+@pytest.mark.slow
+def test_resuming_a_finished_run_only_evaluates(tmp_path):
+    run_dir = tmp_path / "done"
+    assert run_cli("uavbls.train", [*tiny_overrides("sac"), f"hydra.run.dir={run_dir}"], cwd=REPO).returncode == 0
+    frames = json.loads((run_dir / "eval_summary.json").read_text())["frames"]
+    (run_dir / "eval_summary.json").unlink()  # died before the final evaluation was written
+    result = run_cli("uavbls.train", [f"resume={run_dir}", f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"], cwd=REPO)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads((run_dir / "eval_summary.json").read_text())["frames"] == frames

@@ -151,7 +151,8 @@ def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, An
         file=sys.stdout,
     )
     try:
-        for batch in collector:
+        # A resumed run whose training had already finished goes straight to its final evaluation.
+        for batch in collector if agent.frames < train_cfg.total_frames else []:
             learn_metrics = agent.learn(batch)
             done = batch["next", "done"].squeeze(-1)
             metrics = {f"train/{key}": value.item() for key, value in learn_metrics.items()}
