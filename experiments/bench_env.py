@@ -32,6 +32,7 @@ import tensordict
 import torch
 import torchrl
 
+from uavbls.benchmarking import cpu_model
 from uavbls.envs import EnvConfig, UavBlsEnv
 from uavbls.envs.gym import UavBlsGymEnv
 
@@ -55,16 +56,6 @@ def parse_args() -> argparse.Namespace:
     if args.device == "auto":
         args.device = "cuda" if torch.cuda.is_available() else "cpu"
     return args
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def machine_info(args: argparse.Namespace) -> dict[str, Any]:

@@ -56,6 +56,7 @@ except ImportError:  # an optional benchmark dependency
 from hydra import compose, initialize_config_dir
 
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
+from uavbls.benchmarking import cpu_model
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
 from uavbls.config import register_configs, to_config
 
@@ -82,16 +83,6 @@ def parse_args() -> argparse.Namespace:
     if args.warmup % args.n_envs:
         parser.error(f"--warmup={args.warmup} must be a multiple of --n-envs={args.n_envs}")
     return args
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 # ---------------------------------------------------------------- analytic FLOPs and matmul peak
