@@ -230,20 +230,17 @@ def check_sweep(sweep_dir: Path, n_jobs: int) -> list[Path]:
     return job_dirs
 
 
+def run_sweep(sweep_dir: Path, *args: str) -> Path:
+    """``python -m uavbls.train <args>`` on the tiny SAC-PP setup, writing into ``sweep_dir``."""
+    result = run_cli("uavbls.train", [*args, *tiny_overrides("sac_pp"), f"hydra.sweep.dir={sweep_dir}"], cwd=REPO)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return sweep_dir
+
+
 @pytest.fixture(scope="module")
 def joblib_sweep(tmp_path_factory) -> Path:
     sweep_dir = tmp_path_factory.mktemp("joblib") / "sweep"
-    args = [
-        "sweep=reward_weights",
-        *tiny_overrides("sac_pp"),
-        *TWO_JOBS,
-        "hydra/launcher=joblib",
-        "hydra.launcher.n_jobs=2",
-        f"hydra.sweep.dir={sweep_dir}",
-    ]
-    result = run_cli("uavbls.train", args, cwd=REPO)
-    assert result.returncode == 0, result.stderr[-3000:]
-    return sweep_dir
+    return run_sweep(sweep_dir, "sweep=reward_weights", *TWO_JOBS, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
 
 
 @pytest.mark.slow
@@ -273,18 +270,13 @@ def test_partial_real_sweep_still_aggregates(joblib_sweep, tmp_path):
 
 @pytest.mark.slow
 def test_plain_multirun_with_submitit_local(tmp_path):
-    sweep_dir = tmp_path / "sweep"
-    args = [
+    sweep_dir = run_sweep(
+        tmp_path / "sweep",
         "-m",
-        *tiny_overrides("sac_pp"),
-        "threads=1",
         "env.reward.alpha=0.5,2",
         "hydra/launcher=submitit_local",
         "hydra.launcher.timeout_min=5",
-    ]
-    args += [f"hydra.sweep.dir={sweep_dir}", "hydra.sweep.subdir=${hydra.job.num}"]
-    result = run_cli("uavbls.train", args, cwd=REPO)
-    assert result.returncode == 0, result.stderr[-3000:]
+    )
     assert len(list((sweep_dir / ".submitit").glob("*/*_result.pkl"))) == 2  # each job was a submitit subprocess
     check_sweep(sweep_dir, 2)
 
@@ -292,16 +284,9 @@ def test_plain_multirun_with_submitit_local(tmp_path):
 @pytest.mark.slow
 @needs_optuna
 def test_optuna_sweep_runs_two_trials(tmp_path):
-    sweep_dir = tmp_path / "optuna"
-    args = [
-        "sweep=optuna_sac_pp",
-        *tiny_overrides("sac_pp"),
-        "hydra.sweeper.n_trials=2",
-        "hydra.sweeper.n_jobs=1",
-        f"hydra.sweep.dir={sweep_dir}",
-    ]
-    result = run_cli("uavbls.train", args, cwd=REPO)
-    assert result.returncode == 0, result.stderr[-3000:]
+    sweep_dir = run_sweep(
+        tmp_path / "optuna", "sweep=optuna_sac_pp", "hydra.sweeper.n_trials=2", "hydra.sweeper.n_jobs=1"
+    )
     best = OmegaConf.load(sweep_dir / "optimization_results.yaml")
     assert set(best.best_params) == {"algo.lr_actor", "algo.lr_critic", "replay.alpha"}
     rewards = [

@@ -70,9 +70,11 @@ def check_finite(metrics: dict[str, float], agent, frames: int) -> None:
     for key, value in metrics.items():
         if not math.isfinite(value):
             raise NonFiniteError(f"{key} = {value} at frame {frames} (update {agent.updates})")
-    for name, parameter in agent.loss_module.named_parameters():
-        if not torch.isfinite(parameter).all():
-            raise NonFiniteError(f"parameter {name} is not finite at frame {frames} (update {agent.updates})")
+    named = list(agent.loss_module.named_parameters())
+    finite = torch.stack([torch.isfinite(p).all() for _, p in named])
+    if not bool(finite.all()):  # one host sync per batch; the name is looked up only on failure
+        name = named[int((~finite).nonzero()[0])][0]
+        raise NonFiniteError(f"parameter {name} is not finite at frame {frames} (update {agent.updates})")
 
 
 def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False) -> dict[str, Any]:
