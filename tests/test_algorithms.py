@@ -8,6 +8,7 @@ from conftest import tiny_overrides
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, RandomSampler
 
 from uavbls.algos import ALGORITHMS, OffPolicyAlgorithm
+from uavbls.algos.base import TRANSITION_KEYS
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices
 from uavbls.config import to_config
 from uavbls.models.performer import MultiHeadAttention
@@ -124,3 +125,38 @@ def test_memory_per_stored_transition_fits_a_million_transitions_in_a_few_gb(com
     # float32 obs, next obs, action, reward; two bool flags; the int64 index TorchRL stores
     assert bytes_per_transition == 4 * (2 * frames * obs + 3 + 1) + 2 + 8
     assert bytes_per_transition * 1e6 < 2.5e9
+
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["sac_pp", "td3", "ppo"])
+def test_compiled_update_matches_eager(compose_config, algo):
+    """compile.enabled=true changes speed, not the math: updates from identical states give the
+    same parameters (inductor's RNG falls back to eager's, so both draw the same noise)."""
+    import torch._inductor.config as inductor_config
+
+    agents = []
+    for extra in ([], ["compile.enabled=true"]):
+        torch.manual_seed(0)
+        config, _, env, agent = build(compose_config, algo, *extra)
+        agents.append(agent)
+    eager, compiled = agents
+    initial = [p.detach().clone() for p in eager.actor.parameters()]
+    collector = make_collector(config, env, eager, torch.device("cpu"))
+    batch = next(iter(collector))
+    collector.shutdown()
+    if isinstance(eager, OffPolicyAlgorithm):
+        eager.buffer.extend(batch.select(*TRANSITION_KEYS).reshape(-1))
+        batch = eager.buffer.sample()  # SAC-PP's carries the importance weights
+    with inductor_config.patch(fallback_random=True):
+        for agent in agents:
+            torch.manual_seed(1)
+            if isinstance(agent, OffPolicyAlgorithm):
+                for _ in range(2):  # TD3 steps its actor every second update
+                    agent.update(batch.clone())
+                    agent._after_update()
+            else:
+                agent.learn(batch.clone())
+    for a, b in zip(eager.actor.parameters(), compiled.actor.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    assert any(not torch.equal(a, b) for a, b in zip(initial, eager.actor.parameters())), "the update did not move the actor"

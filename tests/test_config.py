@@ -69,3 +69,12 @@ def test_out_of_range_values_fail_with_a_short_message_naming_the_field(compose_
 def test_prioritized_replay_for_ppo_is_rejected(compose_config):
     with pytest.raises(ConfigError, match=r"replay\.kind"):
         resolve_choices(to_config(compose_config(["algo=ppo", "replay=prioritized"])))
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [("compile.mode=fast", "compile.mode"), ("compile.cpu_simdlen=4", "compile.cpu_simdlen")],
+)
+def test_invalid_compile_settings_fail_at_composition(compose_config, override, field):
+    with pytest.raises(ConfigError, match=field):
+        to_config(compose_config([override]))

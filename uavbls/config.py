@@ -124,6 +124,29 @@ class EvalConfig:
         require(self.episodes >= 1, "eval.episodes", self.episodes, "must be an integer >= 1")
 
 
+COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+
+
+@dataclass
+class CompileConfig:
+    """``torch.compile`` of the loss computation (its backward is compiled too, by AOTAutograd).
+
+    Off by default: the first update pays ≈ 10–20 s of compilation on CPU, which a short run does
+    not win back (measured speed-ups are in docs/performance.md).
+    """
+
+    enabled: bool = False
+    mode: str = "default"  # torch.compile mode: default | reduce-overhead (CUDA graphs) | max-autotune | max-autotune-no-cudagraphs
+    # Inductor's CPU vector width in floats: 8 = AVX2, 16 = AVX-512, null = inductor's choice. 8
+    # because inductor's AVX-512 kernels made the compiled SAC loss slower than eager on the
+    # project's Xeon (docs/performance.md). No effect on CUDA.
+    cpu_simdlen: int | None = 8
+
+    def __post_init__(self) -> None:
+        require(self.mode in COMPILE_MODES, "compile.mode", self.mode, f"must be one of {list(COMPILE_MODES)}")
+        require(self.cpu_simdlen in (None, 1, 8, 16), "compile.cpu_simdlen", self.cpu_simdlen, "must be 1, 8, 16 or null")
+
+
 @dataclass
 class Config:
     """The root config of ``python -m uavbls.train``."""
@@ -135,6 +158,7 @@ class Config:
     logger: LoggerConfig = MISSING
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    compile: CompileConfig = field(default_factory=CompileConfig)
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when available) | "cpu" | "cuda" | "cuda:N"
     # torch intra-op threads. 1 by default: the networks are small, so a second thread gains

@@ -9,6 +9,7 @@ only say how to build their networks and loss and how one update uses the loss t
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -116,6 +117,22 @@ class Algorithm(ABC):
             module.load_state_dict(state[name])
         self.frames = int(state["counters"]["frames"])
         self.updates = int(state["counters"]["updates"])
+
+    def compiled(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` under ``torch.compile`` when ``compile.enabled``, else ``fn`` itself.
+
+        Only loss computations go through here: their backward is compiled with them, while the
+        optimizer steps and the collector's and evaluation's policy calls stay eager (they recompile
+        on every change of batch shape or grad mode and gain little).
+        """
+        settings = self.config.compile
+        if not settings.enabled:
+            return fn
+        if self.device.type == "cpu" and settings.cpu_simdlen is not None:
+            import torch._inductor.config as inductor_config
+
+            inductor_config.cpp.simdlen = settings.cpu_simdlen
+        return torch.compile(fn, mode=settings.mode)
 
     def _after_update(self) -> None:
         self.updates += 1

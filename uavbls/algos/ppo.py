@@ -78,6 +78,7 @@ class Ppo(Algorithm):
             normalize_advantage=algo.normalize_advantage,
         )
         self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=algo.lr)
+        self.compute_losses = self.compiled(self.loss_module)
 
     def modules(self) -> dict[str, Any]:
         return {"loss_module": self.loss_module, "optimizer": self.optimizer}
@@ -95,7 +96,7 @@ class Ppo(Algorithm):
         n_steps = 0
         for _ in range(algo.epochs):
             for index in torch.randperm(flat.numel(), device=flat.device).split(algo.minibatch_size):
-                losses = self.loss_module(flat[index])
+                losses = self.compute_losses(flat[index])
                 total = sum(value for key, value in losses.items() if key.startswith("loss_"))
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()

@@ -52,6 +52,7 @@ class Sac(OffPolicyAlgorithm):
         critic = self.make_critic().to(self.device)
         self.loss_module = self.make_loss(critic)
         self.loss_module.make_value_estimator(gamma=self.algo.gamma)
+        self.compute_losses = self.compiled(self.loss_module)
 
     def make_critic(self):
         return make_q_network(self.layout, self.action_spec, self.config.model, self.actor_kind)
@@ -80,7 +81,7 @@ class Sac(OffPolicyAlgorithm):
     def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
         # One backward for all three terms: SACLoss detaches Q in the actor term and the actor in
         # the critic target, so the sum's gradients are each term's own.
-        losses = self.loss_module(sample)
+        losses = self.compute_losses(sample)
         total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)

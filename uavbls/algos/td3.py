@@ -64,6 +64,8 @@ class Td3(OffPolicyAlgorithm):
             loss_function=algo.loss_function,
         )
         self.loss_module.make_value_estimator(gamma=algo.gamma)
+        self.value_loss = self.compiled(self.loss_module.value_loss)
+        self.actor_loss = self.compiled(self.loss_module.actor_loss)
 
     def make_optimizers(self) -> dict[str, torch.optim.Optimizer]:
         loss, algo = self.loss_module, self.algo
@@ -74,14 +76,14 @@ class Td3(OffPolicyAlgorithm):
 
     def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
         critic_opt, actor_opt = self.optimizers["critic"], self.optimizers["actor"]
-        loss_q, meta = self.loss_module.value_loss(sample)
+        loss_q, meta = self.value_loss(sample)
         sample.set("td_error", meta["td_error"].detach().max(0)[0])
         critic_opt.zero_grad(set_to_none=True)
         loss_q.backward()
         self._clip_and_step([critic_opt])
         metrics = {"loss_qvalue": loss_q.detach()}
         if (self.updates + 1) % self.algo.policy_delay == 0:
-            loss_actor, _ = self.loss_module.actor_loss(sample)
+            loss_actor, _ = self.actor_loss(sample)
             actor_opt.zero_grad(set_to_none=True)
             loss_actor.backward()
             self._clip_and_step([actor_opt])
