@@ -27,6 +27,7 @@ import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -101,7 +102,10 @@ class Fig2Config:
     train_overrides: list[str] = field(default_factory=list)  # given to every run (e.g. a smaller env)
     algo_overrides: dict[str, list[str]] = field(default_factory=dict)  # extra overrides per algo=<name>
     logger: str = "wandb"  # logger of the training runs (wandb runs offline unless logger.mode=online)
-    threads: int = 1  # torch threads per run; runs go one at a time
+    threads: int = 1  # torch threads per run
+    # Training and evaluation subprocesses run at once; None = CPU cores // threads (2 on the
+    # project's 2-core machine). Each run is seeded on its own, so the results do not depend on it.
+    jobs: int | None = None
     device: str = "cpu"  # device of training and evaluation ("auto" picks CUDA when present)
     eval_episodes: int = 16  # held-out episodes per policy (one batch)
     eval_seed: int = 20_250_702  # their episode seed, shared by every policy; differs from training seeds
@@ -111,6 +115,10 @@ class Fig2Config:
     n_boot: int = 2000  # bootstrap replicates
     stats_seed: int = 0
     run_timeout_s: float = 7200.0  # a training or evaluation subprocess that runs longer fails the pipeline
+
+    def __post_init__(self) -> None:
+        if self.jobs is not None and self.jobs < 1:
+            raise ValueError(f"jobs={self.jobs!r} is invalid: must be an integer >= 1, or null for CPU cores // threads")
 
 
 ConfigStore.instance().store(name="fig2_schema", node=Fig2Config)
@@ -632,8 +640,13 @@ def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, An
         cfg.total_frames,
         out_dir,
     )
-    training = {run.name: train(run, cfg, out_dir) for run in runs}
-    evaluations = {run.name: evaluate_run(run, cfg, out_dir) for run in runs}
+    jobs = cfg.jobs or max(1, (os.cpu_count() or 1) // cfg.threads)
+    log.info("%d subprocesses at a time, %d torch thread(s) each", jobs, cfg.threads)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:  # the work is in subprocesses; threads just wait
+        training = dict(zip([run.name for run in runs], pool.map(lambda run: train(run, cfg, out_dir), runs), strict=True))
+        evaluations = dict(
+            zip([run.name for run in runs], pool.map(lambda run: evaluate_run(run, cfg, out_dir), runs), strict=True)
+        )
     baselines = evaluate_baselines(baseline_env(runs, cfg), cfg)
     policies = collect(cfg, runs, evaluations, baselines)
     rng = np.random.default_rng(cfg.stats_seed)

@@ -59,6 +59,11 @@ def test_a_typo_in_the_pipeline_config_fails_at_composition():
         compose_fig2(["profile=tiny", "seedz=[1]"])
 
 
+def test_zero_parallel_jobs_fail_at_composition():
+    with pytest.raises(ValueError, match="jobs=0"):
+        compose_fig2(["profile=tiny", "jobs=0"])
+
+
 @pytest.mark.slow
 def test_tiny_profile_runs_end_to_end_and_reuses_its_runs(tmp_path):
     out = tmp_path / "fig2"
