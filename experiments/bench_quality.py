@@ -1,0 +1,319 @@
+"""Time to quality: wall-clock training seconds until the deterministic evaluation first reaches a
+fixed threshold, for our SAC and SAC-PP (batched env, their defaults) and Stable-Baselines3's SAC.
+
+The threshold is fixed before any learner runs, from two baselines evaluated on the same held-out
+episodes: ``random + fraction · (greedy − random)`` of the evaluation objective
+(``eval/episode_reward``), with ``--fraction`` 0.5 by default.
+
+Every learner is evaluated every ``--eval-every`` env frames on the same 8 held-out episodes
+(``uavbls.evaluation.evaluate`` on the batched env, deterministic actions); the clock is paused
+while it evaluates, so the time is training time only (collection + updates). A run stops at the
+first evaluation that reaches the threshold, or at ``--max-frames``, in which case its time is
+reported as "not reached" with a lower bound.
+
+Settings:
+
+- ours: ``python -m uavbls.train`` defaults (``algo=sac`` or ``algo=sac_pp``): 8 envs, 64 frames
+  per collector step, 0.5 updates per frame, 128×128 networks, batch 256, 2048 random frames,
+  one torch thread, built with the real factories;
+- SB3: ``SAC("MlpPolicy", gymnasium.make("uavbls/UavBls-v0"))`` with the same networks
+  (128×128), batch, learning rates, γ, τ, learned temperature and random warm-up, and SB3's own
+  collection: one env, one update per env step (``train_freq=1, gradient_steps=1``).
+
+Seeds are interleaved (seed 0: every learner, then seed 1, ...) so a drift in machine load hits
+all of them alike. The JSON is rewritten after every run, so an interrupted benchmark keeps what
+it measured.
+
+Usage (from the repository root; needs ``pip install -e ".[bench]"`` for SB3)::
+
+    python experiments/bench_quality.py --out experiments/results/bench_quality.json
+    python experiments/bench_quality.py --quick        # 1 seed, small budget: a smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import torch
+import torchrl
+
+try:
+    import stable_baselines3
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+except ImportError:  # an optional benchmark dependency
+    sys.exit(
+        "experiments/bench_quality.py needs Stable-Baselines3, an optional benchmark dependency: "
+        'pip install -e ".[bench]"  (or: pip install "stable-baselines3>=2.3")'
+    )
+
+from hydra import compose, initialize_config_dir
+
+import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
+from uavbls.baselines import make_baseline
+from uavbls.benchmarking import cpu_model
+from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
+from uavbls.config import Config, register_configs, to_config
+from uavbls.evaluation import evaluate
+
+REPO = Path(__file__).resolve().parents[1]
+OURS = {"sac": ["algo=sac"], "sac_pp": ["algo=sac_pp"], "sac_compiled": ["algo=sac", "compile.enabled=true"]}
+LEARNERS = ["sb3_sac", *OURS]
+
+
+def parse_args() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--learners", nargs="+", default=["sb3_sac", "sac", "sac_pp", "sac_compiled"], choices=LEARNERS)
+    parser.add_argument("--max-frames", type=int, default=24576, help="env frames per run before giving up")
+    parser.add_argument("--eval-every", type=int, default=2048, help="env frames between evaluations")
+    parser.add_argument("--fraction", type=float, default=0.5, help="threshold = random + fraction·(greedy − random)")
+    parser.add_argument("--out", type=Path, default=Path("experiments/results/bench_quality.json"))
+    parser.add_argument("--quick", action="store_true", help="a smoke run: seed 0, 4096 frames, eval every 1024")
+    args = parser.parse_args()
+    if args.quick:
+        args.seeds, args.max_frames, args.eval_every = [0], 4096, 1024
+    if args.eval_every % 64:
+        parser.error(f"--eval-every={args.eval_every} must be a multiple of 64, our frames per collector step")
+    if not 0 < args.fraction <= 1:
+        parser.error(f"--fraction={args.fraction} must lie in (0, 1]")
+    return args
+
+
+def compose_config(overrides: list[str]) -> Config:
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        return to_config(
+            compose("config", overrides=["logger=none", "device=cpu", "threads=1", "train.progress=false", *overrides])
+        )
+
+
+class Clock:
+    """Training time with evaluations cut out."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.paused = 0.0
+
+    def pause(self) -> float:
+        """Stop counting; return the training seconds so far."""
+        self._paused_at = time.perf_counter()
+        return self._paused_at - self.start - self.paused
+
+    def resume(self) -> None:
+        self.paused += time.perf_counter() - self._paused_at
+
+
+def eval_env_for(config: Config):
+    choices = resolve_choices(config)
+    env = make_env(config, choices, batch_size=config.eval.episodes, device=torch.device("cpu"), seed=config.seed)
+    return env, config.seed + config.eval.seed_offset
+
+
+def thresholds(seed: int, fraction: float) -> dict[str, float]:
+    config = compose_config(["algo=sac", "model.actor=mlp", f"seed={seed}"])
+    env, eval_seed = eval_env_for(config)
+    scores = {
+        name: evaluate(env, make_baseline(name, env), seed=eval_seed)[0]["eval/episode_reward"]
+        for name in ("random", "greedy")
+    }
+    scores["threshold"] = scores["random"] + fraction * (scores["greedy"] - scores["random"])
+    return scores
+
+
+def run_ours(name: str, seed: int, threshold: float, args: argparse.Namespace) -> dict[str, Any]:
+    config = compose_config([*OURS[name], f"seed={seed}", f"train.total_frames={args.max_frames}"])
+    torch.set_num_threads(1)
+    seed_everything(seed)
+    choices = resolve_choices(config)
+    device = torch.device("cpu")
+    env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=seed)
+    eval_env, eval_seed = eval_env_for(config)
+    agent = make_agent(config, choices, env, device)
+    collector = make_collector(config, env, agent, device)
+    curve: list[dict[str, float]] = []
+    clock, next_eval = Clock(), args.eval_every
+    for batch in collector:
+        agent.learn(batch)
+        if agent.frames >= next_eval:
+            next_eval += args.eval_every
+            seconds = clock.pause()
+            score = evaluate(eval_env, agent.eval_policy, seed=eval_seed)[0]["eval/episode_reward"]
+            curve.append({"frames": agent.frames, "updates": agent.updates, "train_s": seconds, "score": score})
+            print(
+                f"  {name:12s} seed {seed} frames {agent.frames:6d} train {seconds:7.1f} s  score {score:8.1f}",
+                flush=True,
+            )
+            if score >= threshold or agent.frames >= args.max_frames:
+                break
+            clock.resume()
+    collector.shutdown()
+    return {"curve": curve, "overrides": OURS[name]}
+
+
+class Sb3Policy:
+    """SB3's deterministic actor as a policy of our batched eval env (tanh output → action box)."""
+
+    def __init__(self, model: SAC, action_spec) -> None:
+        self.model = model
+        self.low, self.high = action_spec.space.low, action_spec.space.high
+
+    def __call__(self, td):
+        with torch.no_grad():
+            squashed = self.model.policy.actor(td["observation"], deterministic=True)
+        td["action"] = self.low + 0.5 * (squashed + 1.0) * (self.high - self.low)
+        return td
+
+
+class EvalCallback(BaseCallback):
+    def __init__(
+        self, name: str, seed: int, threshold: float, args: argparse.Namespace, eval_env, eval_seed: int
+    ) -> None:
+        super().__init__()
+        self.name, self.seed, self.threshold, self.args = name, seed, threshold, args
+        self.eval_env, self.eval_seed = eval_env, eval_seed
+        self.curve: list[dict[str, float]] = []
+        self.clock: Clock | None = None
+
+    def _on_training_start(self) -> None:
+        self.clock = Clock()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.args.eval_every:
+            return True
+        assert self.clock is not None
+        seconds = self.clock.pause()
+        policy = Sb3Policy(self.model, self.eval_env.action_spec_unbatched)
+        score = evaluate(self.eval_env, policy, seed=self.eval_seed)[0]["eval/episode_reward"]
+        self.curve.append(
+            {"frames": self.num_timesteps, "updates": self.model._n_updates, "train_s": seconds, "score": score}
+        )
+        print(
+            f"  {self.name:12s} seed {self.seed} frames {self.num_timesteps:6d} train {seconds:7.1f} s  score {score:8.1f}",
+            flush=True,
+        )
+        self.clock.resume()
+        return score < self.threshold
+
+
+def run_sb3(seed: int, threshold: float, args: argparse.Namespace) -> dict[str, Any]:
+    config = compose_config(["algo=sac", "model.actor=mlp", f"seed={seed}"])
+    algo, model_cfg = config.algo, config.model
+    torch.set_num_threads(1)
+    env = gymnasium.make("uavbls/UavBls-v0")
+    eval_env, eval_seed = eval_env_for(config)
+    assert env.observation_space.shape[-1] == eval_env.observation_spec["observation"].shape[-1]
+    kwargs = {
+        "policy_kwargs": {"net_arch": list(model_cfg.actor_hidden)},
+        "learning_rate": algo.lr_actor,
+        "batch_size": algo.batch_size,
+        "gamma": algo.gamma,
+        "tau": algo.tau,
+        "learning_starts": algo.init_random_frames,
+        "buffer_size": args.max_frames + 10,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "seed": seed,
+        "device": "cpu",
+    }
+    model = SAC("MlpPolicy", env, **kwargs)
+    callback = EvalCallback("sb3_sac", seed, threshold, args, eval_env, eval_seed)
+    model.learn(total_timesteps=args.max_frames, callback=callback)
+    return {"curve": callback.curve, "kwargs": kwargs}
+
+
+def time_to_threshold(curve: list[dict[str, float]], threshold: float) -> dict[str, Any]:
+    for point in curve:
+        if point["score"] >= threshold:
+            return {
+                "reached": True,
+                "seconds": point["train_s"],
+                "frames": point["frames"],
+                "updates": point["updates"],
+            }
+    last = curve[-1] if curve else {"train_s": 0.0, "frames": 0, "updates": 0}
+    return {"reached": False, "seconds_at_least": last["train_s"], "frames_at_least": last["frames"]}
+
+
+def summary_table(results: dict[str, Any], args: argparse.Namespace) -> list[str]:
+    lines = [
+        "| learner | seeds reached | median s to threshold | per seed (s; '>' = not reached) | frames to threshold |",
+        "|---|---:|---:|---|---|",
+    ]
+    for learner in args.learners:
+        runs = [results["runs"][key] for key in results["runs"] if key.startswith(f"{learner}/")]
+        if not runs:
+            continue
+        cells, frames, reached = [], [], []
+        for run in runs:
+            hit = run["time_to_threshold"]
+            if hit["reached"]:
+                cells.append(f"{hit['seconds']:.0f}")
+                frames.append(str(hit["frames"]))
+                reached.append(hit["seconds"])
+            else:
+                cells.append(f">{hit['seconds_at_least']:.0f}")
+                frames.append(f">{hit['frames_at_least']}")
+        median = f"{statistics.median(reached):.0f}" if len(reached) == len(runs) else "—"
+        lines.append(
+            f"| {learner} | {len(reached)}/{len(runs)} | {median} | {', '.join(cells)} | {', '.join(frames)} |"
+        )
+    return lines
+
+
+def main() -> None:
+    args = parse_args()
+    results: dict[str, Any] = {
+        "benchmark": "bench_quality",
+        "command": " ".join(sys.argv),
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "machine": {
+            "cpu": cpu_model(),
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "torchrl": torchrl.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "gymnasium": gymnasium.__version__,
+        },
+        "settings": {
+            "max_frames": args.max_frames,
+            "eval_every": args.eval_every,
+            "fraction": args.fraction,
+            "seeds": args.seeds,
+        },
+        "thresholds": {},
+        "runs": {},
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    for seed in args.seeds:
+        scores = thresholds(seed, args.fraction)
+        results["thresholds"][str(seed)] = scores
+        print(
+            f"seed {seed}: random {scores['random']:.1f}, greedy {scores['greedy']:.1f} -> threshold {scores['threshold']:.1f}",
+            flush=True,
+        )
+        for learner in args.learners:
+            if learner == "sb3_sac":
+                run = run_sb3(seed, scores["threshold"], args)
+            else:
+                run = run_ours(learner, seed, scores["threshold"], args)
+            run["time_to_threshold"] = time_to_threshold(run["curve"], scores["threshold"])
+            results["runs"][f"{learner}/{seed}"] = run
+            args.out.write_text(json.dumps(results, indent=2))
+    results["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    results["table"] = summary_table(results, args)
+    args.out.write_text(json.dumps(results, indent=2))
+    print("\n".join(results["table"]))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
