@@ -55,17 +55,22 @@ except ImportError:  # an optional benchmark dependency
         'pip install -e ".[bench]"  (or: pip install "stable-baselines3>=2.3")'
     )
 
-from hydra import compose, initialize_config_dir
-
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
 from uavbls.baselines import make_baseline
+from uavbls.benchmarking import compose_config as compose_run_config
 from uavbls.benchmarking import cpu_model
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
-from uavbls.config import Config, register_configs, to_config
+from uavbls.config import Config
 from uavbls.evaluation import evaluate
 
-REPO = Path(__file__).resolve().parents[1]
-OURS = {"sac": ["algo=sac"], "sac_pp": ["algo=sac_pp"], "sac_compiled": ["algo=sac", "compile.enabled=true"]}
+OURS = {
+    "sac": ["algo=sac"],
+    "sac_pp": ["algo=sac_pp"],
+    "sac_compiled": ["algo=sac", "compile.enabled=true"],
+    # Half the updates per frame: does the threshold still come at the same frames?
+    "sac_utd025": ["algo=sac", "algo.utd_ratio=0.25"],
+    "sac_utd025_compiled": ["algo=sac", "algo.utd_ratio=0.25", "compile.enabled=true"],
+}
 LEARNERS = ["sb3_sac", *OURS]
 
 
@@ -89,11 +94,7 @@ def parse_args() -> argparse.Namespace:
 
 
 def compose_config(overrides: list[str]) -> Config:
-    register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        return to_config(
-            compose("config", overrides=["logger=none", "device=cpu", "threads=1", "train.progress=false", *overrides])
-        )
+    return compose_run_config(["threads=1", "train.progress=false", *overrides])
 
 
 class Clock:

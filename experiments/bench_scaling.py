@@ -35,15 +35,11 @@ from typing import Any
 
 import torch
 import torchrl
-from hydra import compose, initialize_config_dir
 
 from uavbls.algos.base import TRANSITION_KEYS
-from uavbls.benchmarking import cpu_model
+from uavbls.benchmarking import compose_config, cpu_model
 from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
-from uavbls.config import Config, register_configs, to_config
 from uavbls.envs import UavBlsEnv
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def parse_args() -> argparse.Namespace:
@@ -62,12 +58,6 @@ def parse_args() -> argparse.Namespace:
         args.sensors, args.env_batch, args.update_batch = [10, 20], [16, 64], [64, 128]
         args.steps, args.updates, args.repeats = 5, 2, 1
     return args
-
-
-def compose_config(overrides: list[str]) -> Config:
-    register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        return to_config(compose("config", overrides=["logger=none", "device=cpu", *overrides]))
 
 
 def best_and_median(run, repeats: int) -> tuple[float, float]:

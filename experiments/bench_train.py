@@ -34,8 +34,10 @@ import itertools
 import json
 import os
 import platform
+import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +70,12 @@ BATCH = 256
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=2000, help="U, timed gradient updates per measurement")
-    parser.add_argument("--warmup", type=int, default=1000, help="W, untimed uniformly random env steps first")
-    parser.add_argument("--n-envs", type=int, default=8, help="envs per collector step in measurement (c)")
+    parser.add_argument("--warmup", type=int, default=1024, help="W, untimed uniformly random env steps first")
+    parser.add_argument(
+        "--n-envs", type=int, nargs="+", default=[8, 16], help="envs per collector step in measurements (c)"
+    )
+    parser.add_argument("--rounds", type=int, default=10, help="interleaved rounds of the update-only measurement (d)")
+    parser.add_argument("--no-compile", action="store_true", help="skip the compile.enabled=true rows")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--out", type=Path, default=Path("experiments/results/bench_train.json"), help="JSON result file"
@@ -80,8 +86,11 @@ def parse_args() -> argparse.Namespace:
         args.updates = 300
     if args.warmup < BATCH:
         parser.error(f"--warmup={args.warmup} must be >= the batch size {BATCH}")
-    if args.warmup % args.n_envs:
-        parser.error(f"--warmup={args.warmup} must be a multiple of --n-envs={args.n_envs}")
+    for n_envs in args.n_envs:
+        if args.warmup % n_envs:
+            parser.error(f"--warmup={args.warmup} must be a multiple of every --n-envs, not of {n_envs}")
+    if args.updates % args.rounds:
+        parser.error(f"--updates={args.updates} must be a multiple of --rounds={args.rounds}")
     return args
 
 
@@ -165,18 +174,16 @@ def bench_sb3(args: argparse.Namespace) -> tuple[dict[str, Any], SAC]:
     return out, model
 
 
-def bench_sb3_update_only(model: SAC, args: argparse.Namespace) -> dict[str, Any]:
+def sb3_updates(model: SAC) -> Callable[[int], None]:
+    """``k`` SB3 gradient updates on the model's filled buffer."""
     model.policy.set_training_mode(True)
-    model.train(gradient_steps=20, batch_size=BATCH)  # untimed warm-up
-    start = time.perf_counter()
-    model.train(gradient_steps=args.updates, batch_size=BATCH)
-    return {"seconds": time.perf_counter() - start, "updates": args.updates, "env_steps": 0}
+    return lambda k: model.train(gradient_steps=k, batch_size=BATCH)
 
 
 # ---------------------------------------------------------------- ours
 
 
-def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: argparse.Namespace):
+def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: argparse.Namespace, extra: list[str]):
     W, U = args.warmup, args.updates
     total = W + frames_per_batch * U
     overrides = [
@@ -200,6 +207,7 @@ def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: arg
         f"algo.batch_size={BATCH}",
         f"algo.init_random_frames={W}",
         f"replay.capacity={total + 10}",
+        *extra,
     ]
     register_configs()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
@@ -207,9 +215,9 @@ def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: arg
     return to_config(cfg), overrides
 
 
-def bench_ours(n_envs: int, args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
+def bench_ours(n_envs: int, args: argparse.Namespace, extra: list[str]) -> tuple[dict[str, Any], Any]:
     W, U = args.warmup, args.updates
-    config, overrides = compose_ours(n_envs, n_envs, 1.0 / n_envs, args)
+    config, overrides = compose_ours(n_envs, n_envs, 1.0 / n_envs, args, extra)
     torch.set_num_threads(1)
     seed_everything(config.seed)
     device = torch.device("cpu")
@@ -239,18 +247,45 @@ def bench_ours(n_envs: int, args: argparse.Namespace) -> tuple[dict[str, Any], A
     return out, agent
 
 
-def bench_ours_update_only(agent: Any, args: argparse.Namespace) -> dict[str, Any]:
-    def one() -> None:
-        sample = agent.buffer.sample().to(agent.device)
-        agent.update(sample)
-        agent._after_update()
+def ours_updates(agent: Any) -> Callable[[int], None]:
+    """``k`` of our gradient updates on the agent's filled buffer, as ``agent.learn`` runs them."""
 
-    for _ in range(20):  # untimed warm-up
-        one()
-    start = time.perf_counter()
-    for _ in range(args.updates):
-        one()
-    return {"seconds": time.perf_counter() - start, "updates": args.updates, "env_steps": 0}
+    def run(k: int) -> None:
+        for _ in range(k):
+            sample = agent.buffer.sample().to(agent.device)
+            agent.update(sample)
+            agent._after_update()
+
+    return run
+
+
+def bench_update_only(
+    variants: dict[str, Callable[[int], None]], args: argparse.Namespace
+) -> dict[str, dict[str, Any]]:
+    """The update alone, the variants interleaved: ``rounds`` × (U / rounds updates of each), so
+    a change in machine load hits every variant alike; reports the median round."""
+    per_round = args.updates // args.rounds
+    for run in variants.values():
+        run(20)  # untimed warm-up
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(args.rounds):
+        for name, run in variants.items():
+            start = time.perf_counter()
+            run(per_round)
+            times[name].append(time.perf_counter() - start)
+    out = {}
+    for name, seconds in times.items():
+        median = statistics.median(seconds) / per_round
+        out[name] = {
+            "seconds": sum(seconds),
+            "updates": args.updates,
+            "env_steps": 0,
+            "ms_per_update_median": 1e3 * median,
+            "ms_per_update_min": 1e3 * min(seconds) / per_round,
+            "ms_per_update_max": 1e3 * max(seconds) / per_round,
+            "updates_per_s_median": 1.0 / median,
+        }
+    return out
 
 
 # ---------------------------------------------------------------- main
@@ -271,28 +306,38 @@ def main() -> None:
     probe.close()
 
     results: dict[str, dict[str, Any]] = {}
+    compiled = [] if args.no_compile else ["compile.enabled=true"]
     print(f"W={args.warmup} warm-up steps, U={args.updates} timed updates, batch {BATCH}, nets {HIDDEN}, 1 thread")
     print("(a) SB3 SAC learn ...", flush=True)
     sb3, sb3_model = bench_sb3(args)
     results["a_sb3_learn"] = rates(sb3)
-    print("(b) ours SAC, n_envs=1 ...", flush=True)
-    ours1, agent1 = bench_ours(1, args)
-    results["b_ours_n1"] = rates(ours1)
-    print(f"(c) ours SAC, n_envs={args.n_envs} ...", flush=True)
-    ours8, _ = bench_ours(args.n_envs, args)
-    results[f"c_ours_n{args.n_envs}"] = rates(ours8)
-    print("(d) update only, SB3 then ours ...", flush=True)
-    results["d_sb3_update_only"] = rates(bench_sb3_update_only(sb3_model, args))
-    results["d_ours_update_only"] = rates(bench_ours_update_only(agent1, args))
-    ours_obs = agent1.layout  # the same env config on both sides: check the widths agree
+    agents = {}
+    for suffix, extra in [("", []), *([("_compiled", compiled)] if compiled else [])]:
+        print(f"(b) ours SAC{suffix}, n_envs=1 ...", flush=True)
+        result, agents[suffix] = bench_ours(1, args, extra)
+        results[f"b_ours_n1{suffix}"] = rates(result)
+        for n_envs in args.n_envs:
+            print(f"(c) ours SAC{suffix}, n_envs={n_envs} ...", flush=True)
+            results[f"c_ours_n{n_envs}{suffix}"] = rates(bench_ours(n_envs, args, extra)[0])
+    print(f"(d) update only, interleaved in {args.rounds} rounds ...", flush=True)
+    variants = {"d_sb3_update_only": sb3_updates(sb3_model), "d_ours_update_only": ours_updates(agents[""])}
+    if compiled:
+        variants["d_ours_update_only_compiled"] = ours_updates(agents["_compiled"])
+    for key, result in bench_update_only(variants, args).items():
+        results[key] = rates(result)
+    ours_obs = agents[""].layout  # the same env config on both sides: check the widths agree
     print("matmul peak ...", flush=True)
     peak = {"1024": matmul_gflops(1024), "256": matmul_gflops(256)}
     load_after = os.getloadavg()
 
     flops = sac_update_flops(obs_dim, act_dim, BATCH)
     efficiency = {}
-    for key in ("d_sb3_update_only", "d_ours_update_only", "a_sb3_learn", "b_ours_n1"):
-        per_update_s = results[key]["seconds"] / results[key]["updates"]
+    for key in [k for k in results if k.startswith(("d_", "a_", "b_"))]:
+        per_update_s = (
+            results[key]["ms_per_update_median"] / 1e3
+            if "ms_per_update_median" in results[key]
+            else results[key]["seconds"] / results[key]["updates"]
+        )
         gflops = flops["estimate"] / per_update_s / 1e9
         efficiency[key] = {
             "ms_per_update": 1e3 * per_update_s,
@@ -302,15 +347,17 @@ def main() -> None:
             "of_peak_256": gflops / peak["256"],
         }
 
-    sb3_key, n1_key, nb_key = "a_sb3_learn", "b_ours_n1", f"c_ours_n{args.n_envs}"
-    ratios = {
-        "updates_per_s_b_over_a": results[n1_key]["updates_per_s"] / results[sb3_key]["updates_per_s"],
-        "updates_per_s_c_over_a": results[nb_key]["updates_per_s"] / results[sb3_key]["updates_per_s"],
-        "env_steps_per_s_b_over_a": results[n1_key]["env_steps_per_s"] / results[sb3_key]["env_steps_per_s"],
-        "env_steps_per_s_c_over_a": results[nb_key]["env_steps_per_s"] / results[sb3_key]["env_steps_per_s"],
-        "update_only_ours_over_sb3": results["d_ours_update_only"]["updates_per_s"]
-        / results["d_sb3_update_only"]["updates_per_s"],
-    }
+    sb3_rates = results["a_sb3_learn"]
+    ratios = {}
+    for key, result in results.items():
+        if key.startswith(("b_", "c_")):
+            ratios[f"updates_per_s_{key}_over_a"] = result["updates_per_s"] / sb3_rates["updates_per_s"]
+            ratios[f"env_steps_per_s_{key}_over_a"] = result["env_steps_per_s"] / sb3_rates["env_steps_per_s"]
+    sb3_update = results["d_sb3_update_only"]["updates_per_s_median"]
+    for key in variants:
+        if key != "d_sb3_update_only":
+            variant = key.removeprefix("d_ours_update_only").lstrip("_") or "eager"
+            ratios[f"update_only_{variant}_ours_over_sb3"] = results[key]["updates_per_s_median"] / sb3_update
 
     print()
     print(f"{'measurement':<28} {'seconds':>8} {'updates':>8} {'env steps':>9} {'updates/s':>10} {'env steps/s':>12}")
@@ -342,6 +389,8 @@ def main() -> None:
             "batch_size": BATCH,
             "hidden": HIDDEN,
             "n_envs_c": args.n_envs,
+            "rounds_d": args.rounds,
+            "compiled_rows": bool(compiled),
             "seed": args.seed,
             "obs_dim": obs_dim,
             "act_dim": act_dim,

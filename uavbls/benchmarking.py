@@ -5,6 +5,12 @@ from __future__ import annotations
 import platform
 from pathlib import Path
 
+from hydra import compose, initialize_config_dir
+
+from uavbls.config import Config, register_configs, to_config
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
 
 def cpu_model() -> str:
     """The CPU's model name from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
@@ -15,3 +21,11 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
+
+
+def compose_config(overrides: list[str]) -> Config:
+    """The typed config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``
+    of this checkout, with the logger off and on the CPU unless the overrides say otherwise."""
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return to_config(compose("config", overrides=["logger=none", "device=cpu", *overrides]))
