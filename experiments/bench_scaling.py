@@ -139,7 +139,12 @@ def bench_update(overrides: list[str], args: argparse.Namespace) -> dict[str, An
 
     best, median = best_and_median(run, args.repeats)
     width = env.observation_spec["observation"].shape[-1]
-    return {"overrides": overrides, "observation_width": width, "update_s": median / args.updates, "update_s_best": best / args.updates}
+    return {
+        "overrides": overrides,
+        "observation_width": width,
+        "update_s": median / args.updates,
+        "update_s_best": best / args.updates,
+    }
 
 
 def main() -> None:
@@ -153,7 +158,10 @@ def main() -> None:
             row = bench_update([f"env.n_sensors={n_sensors}", f"model.tokens={tokens}"], args)
             row.update({"sweep": "sensors", "tokens": tokens, "n_sensors": n_sensors, "batch": 256})
             update_rows.append(row)
-            print(f"update tokens={tokens:8s} N={n_sensors:4d} obs {row['observation_width']:5d}  {1e3 * row['update_s']:8.2f} ms", flush=True)
+            print(
+                f"update tokens={tokens:8s} N={n_sensors:4d} obs {row['observation_width']:5d}  {1e3 * row['update_s']:8.2f} ms",
+                flush=True,
+            )
     for batch in args.update_batch:
         row = bench_update([f"algo.batch_size={batch}"], args)
         row.update({"sweep": "batch", "tokens": "temporal", "n_sensors": 20, "batch": batch})
@@ -161,7 +169,9 @@ def main() -> None:
         print(f"update batch={batch:5d} N=20  {1e3 * row['update_s']:8.2f} ms", flush=True)
 
     fits: dict[str, Any] = {
-        "env_raw_step_vs_NB": fit_line([r["n_sensors"] * r["batch"] for r in env_rows], [r["raw_step_s"] for r in env_rows]),
+        "env_raw_step_vs_NB": fit_line(
+            [r["n_sensors"] * r["batch"] for r in env_rows], [r["raw_step_s"] for r in env_rows]
+        ),
         "env_step_vs_NB": fit_line([r["n_sensors"] * r["batch"] for r in env_rows], [r["step_s"] for r in env_rows]),
     }
     for tokens in ("temporal", "sensors"):
