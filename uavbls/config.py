@@ -137,14 +137,15 @@ class CompileConfig:
 
     enabled: bool = False
     mode: str = "default"  # torch.compile mode: default | reduce-overhead (CUDA graphs) | max-autotune | max-autotune-no-cudagraphs
-    # Inductor's CPU vector width in floats: 8 = AVX2, 16 = AVX-512, null = inductor's choice. 8
-    # because inductor's AVX-512 kernels made the compiled SAC loss slower than eager on the
-    # project's Xeon (docs/performance.md). No effect on CUDA.
-    cpu_simdlen: int | None = 8
+    # Inductor's CPU vector width in bits (its cpp.simdlen): 512 = AVX-512, 256 = AVX2, 1 = scalar
+    # kernels, null = inductor's choice. 1 because on the project's Xeon every vectorised variant
+    # made the compiled SAC loss no faster than eager, while scalar kernels made it ≈ 1.3× faster
+    # (experiments/profile_update.py, docs/performance.md). No effect on CUDA.
+    cpu_simdlen: int | None = 1
 
     def __post_init__(self) -> None:
         require(self.mode in COMPILE_MODES, "compile.mode", self.mode, f"must be one of {list(COMPILE_MODES)}")
-        require(self.cpu_simdlen in (None, 1, 8, 16), "compile.cpu_simdlen", self.cpu_simdlen, "must be 1, 8, 16 or null")
+        require(self.cpu_simdlen in (None, 1, 256, 512), "compile.cpu_simdlen", self.cpu_simdlen, "must be 1 (scalar), 256, 512 or null")
 
 
 @dataclass

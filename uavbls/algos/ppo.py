@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from uavbls.algos.base import AlgoConfig, Algorithm
+from uavbls.algos.base import AlgoConfig, Algorithm, adam
 from uavbls.config import Config
 from uavbls.envs.config import require
 from uavbls.models.networks import ObservationLayout, make_stochastic_actor, make_value_network
@@ -77,7 +77,7 @@ class Ppo(Algorithm):
             loss_critic_type="l2",
             normalize_advantage=algo.normalize_advantage,
         )
-        self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=algo.lr)
+        self.optimizer = adam(self.loss_module.parameters(), lr=algo.lr)
         self.compute_losses = self.compiled(self.loss_module)
 
     def modules(self) -> dict[str, Any]:

@@ -13,7 +13,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.objectives import SACLoss
 
-from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig
+from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig, adam
 from uavbls.envs.config import require
 from uavbls.models.networks import make_q_network, make_stochastic_actor
 
@@ -73,9 +73,9 @@ class Sac(OffPolicyAlgorithm):
     def make_optimizers(self) -> dict[str, torch.optim.Optimizer]:
         loss, algo = self.loss_module, self.algo
         return {
-            "actor": torch.optim.Adam(loss.actor_network_params.flatten_keys().values(), lr=algo.lr_actor),
-            "critic": torch.optim.Adam(loss.qvalue_network_params.flatten_keys().values(), lr=algo.lr_critic),
-            "alpha": torch.optim.Adam([loss.log_alpha], lr=algo.lr_alpha),
+            "actor": adam(loss.actor_network_params.flatten_keys().values(), lr=algo.lr_actor),
+            "critic": adam(loss.qvalue_network_params.flatten_keys().values(), lr=algo.lr_critic),
+            "alpha": adam([loss.log_alpha], lr=algo.lr_alpha),
         }
 
     def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:

@@ -17,7 +17,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
-from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig
+from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig, adam
 from uavbls.envs.config import require
 from uavbls.models.networks import make_deterministic_actor, make_q_network
 
@@ -70,8 +70,8 @@ class Td3(OffPolicyAlgorithm):
     def make_optimizers(self) -> dict[str, torch.optim.Optimizer]:
         loss, algo = self.loss_module, self.algo
         return {
-            "actor": torch.optim.Adam(loss.actor_network_params.flatten_keys().values(), lr=algo.lr_actor),
-            "critic": torch.optim.Adam(loss.qvalue_network_params.flatten_keys().values(), lr=algo.lr_critic),
+            "actor": adam(loss.actor_network_params.flatten_keys().values(), lr=algo.lr_actor),
+            "critic": adam(loss.qvalue_network_params.flatten_keys().values(), lr=algo.lr_critic),
         }
 
     def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:

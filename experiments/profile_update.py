@@ -1,0 +1,232 @@
+"""Where one SAC update spends its time, eager and compiled: the diagnostic behind docs/performance.md.
+
+Builds our SAC as ``experiments/bench_train.py`` does (256×256, batch 256, uniform replay, one
+torch thread, the real factories), fills the buffer with a random-policy rollout, and times, in
+interleaved rounds (median of ``--rounds``):
+
+1. the parts of an eager update: ``buffer.sample()``, the loss forward, forward + backward, the
+   three Adam steps, the soft target update, and the whole update, also with TorchRL's ``vmap``
+   over the twin Qs replaced by a loop (``deactivate_vmap``) and with Adam's per-tensor loop
+   instead of our fused Adam;
+2. the loss forward + backward under ``torch.compile`` with inductor's CPU vector width
+   (``cpp.simdlen``, bits) left to inductor, at 512 (AVX-512), 256 (AVX2) and 1 (scalar
+   kernels, our ``compile.cpu_simdlen`` default), against eager;
+3. the whole update at the training defaults (128×128): SAC and SAC-PP, eager and compiled;
+4. (``--profile``) a ``torch.profiler`` table of the top operators of 30 eager updates.
+
+Usage (from the repository root)::
+
+    python experiments/profile_update.py --out experiments/results/profile_update.json
+    python experiments/profile_update.py --profile
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from uavbls.algos.base import TRANSITION_KEYS
+from uavbls.benchmarking import compose_config, cpu_model
+from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
+
+
+def parse_args() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=8)
+    parser.add_argument("--per-round", type=int, default=30, help="calls per round and variant")
+    parser.add_argument("--profile", action="store_true", help="also print a torch.profiler operator table")
+    parser.add_argument("--out", type=Path, default=None, help="JSON result file")
+    return parser.parse_args()
+
+
+BENCH_TRAIN_SAC = [
+    "algo=sac",
+    "replay=uniform",
+    "model.actor=mlp",
+    "model.actor_hidden=[256,256]",
+    "model.critic_hidden=[256,256]",
+    "algo.batch_size=256",
+]
+
+
+def build_agent(extra: list[str]):
+    overrides = ["threads=1", *extra]
+    config = compose_config(overrides)
+    torch.set_num_threads(1)
+    seed_everything(0)
+    choices = resolve_choices(config)
+    device = torch.device("cpu")
+    env = make_env(config, choices, batch_size=8, device=device, seed=0)
+    agent = make_agent(config, choices, env, device)
+    agent.buffer.extend(env.rollout(160, break_when_any_done=False).select(*TRANSITION_KEYS).reshape(-1))
+    return agent, overrides
+
+
+def one_update(agent) -> Callable[[], None]:
+    """One update as ``agent.learn`` runs it: sample, update, priorities, counters."""
+
+    def run() -> None:
+        sample = agent.buffer.sample()
+        agent.update(sample)
+        if agent.replay_kind == "prioritized":
+            agent.buffer.update_tensordict_priority(sample)
+        agent._after_update()
+
+    return run
+
+
+def interleaved(variants: dict[str, Callable[[], object]], rounds: int, per_round: int) -> dict[str, float]:
+    """Median milliseconds per call of each variant, the variants taking turns each round."""
+    for run in variants.values():
+        for _ in range(3):
+            run()
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(rounds):
+        for name, run in variants.items():
+            start = time.perf_counter()
+            for _ in range(per_round):
+                run()
+            times[name].append(1e3 * (time.perf_counter() - start) / per_round)
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def main() -> None:
+    args = parse_args()
+    agent, overrides = build_agent(BENCH_TRAIN_SAC)
+    # The same update with TorchRL's vmap over the twin Qs replaced by a loop, and with Adam's
+    # per-tensor loop instead of the fused kernel.
+    no_vmap, _ = build_agent(BENCH_TRAIN_SAC)
+    no_vmap.loss_module.deactivate_vmap = True
+    no_vmap.loss_module._make_vmap()
+    per_tensor, _ = build_agent(BENCH_TRAIN_SAC)  # our Adam is fused; this is torch's per-tensor loop
+    for optimizer in per_tensor.optimizers.values():
+        for group in optimizer.param_groups:
+            group.update(fused=False, foreach=False)
+    loss = agent.loss_module
+    optimizers = list(agent.optimizers.values())
+    sample = agent.buffer.sample()
+
+    def total_loss(td):
+        losses = loss(td)
+        return losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+
+    def forward_backward(fn: Callable) -> Callable[[], None]:
+        def run() -> None:
+            for optimizer in optimizers:
+                optimizer.zero_grad(set_to_none=True)
+            fn(sample.clone()).backward()
+
+        return run
+
+    def step_all() -> None:
+        for optimizer in optimizers:
+            optimizer.step()
+
+    def forward_only() -> None:
+        total_loss(sample.clone())
+
+    parts = interleaved(
+        {
+            "buffer.sample()": agent.buffer.sample,
+            "loss forward": forward_only,
+            "loss forward + backward": forward_backward(total_loss),
+            "3 Adam steps": step_all,
+            "soft target update": agent.target_updater.step,
+            "whole update": one_update(agent),
+            "whole update, vmap off": one_update(no_vmap),
+            "whole update, per-tensor Adam": one_update(per_tensor),
+        },
+        args.rounds,
+        args.per_round,
+    )
+    print("eager update, 256×256, batch 256, 1 thread (median ms per call)")
+    for name, ms in parts.items():
+        print(f"  {name:28s} {ms:7.2f} ms")
+
+    # One compiled copy of the loss per inductor CPU vector width (cpp.simdlen, in bits; 1 = scalar
+    # kernels, None = inductor's choice). They must be distinct functions: dynamo caches compiled
+    # graphs on the code object, so one function would reuse one graph.
+    def loss_default(td):
+        return total_loss(td)
+
+    def loss_512(td):
+        return total_loss(td)
+
+    def loss_256(td):
+        return total_loss(td)
+
+    def loss_scalar(td):
+        return total_loss(td)
+
+    compiled = {}
+    for label, simdlen, fn in (
+        ("inductor's choice", None, loss_default),
+        ("512 (AVX-512)", 512, loss_512),
+        ("256 (AVX2)", 256, loss_256),
+        ("1 (scalar)", 1, loss_scalar),
+    ):
+        compiled_fn = torch.compile(fn, options={"cpp.simdlen": simdlen})
+        start = time.perf_counter()
+        forward_backward(compiled_fn)()
+        compiled[label] = (compiled_fn, time.perf_counter() - start)
+    versus = interleaved(
+        {
+            "eager": forward_backward(total_loss),
+            **{f"compiled, simdlen {label}": forward_backward(fn) for label, (fn, _) in compiled.items()},
+        },
+        args.rounds,
+        args.per_round,
+    )
+    print("loss forward + backward (median ms per call)")
+    for name, ms in versus.items():
+        print(f"  {name:32s} {ms:7.2f} ms")
+    print("  compile time: " + ", ".join(f"{label} {seconds:.1f} s" for label, (_, seconds) in compiled.items()))
+
+    # The defaults of `python -m uavbls.train` (128×128, batch 256): SAC and SAC-PP, eager and compiled.
+    defaults: dict[str, Callable[[], None]] = {}
+    for name, extra in (("sac", ["algo=sac"]), ("sac_pp", ["algo=sac_pp"])):
+        for mode, compile_flag in (("eager", []), ("compiled", ["compile.enabled=true"])):
+            defaults[f"{name} {mode}"] = one_update(build_agent([*extra, *compile_flag])[0])
+    default_sizes = interleaved(defaults, args.rounds, args.per_round // 2)
+    print("whole update at the training defaults, 128×128, batch 256 (median ms per update)")
+    for name, ms in default_sizes.items():
+        print(f"  {name:32s} {ms:7.2f} ms")
+
+    table = None
+    if args.profile:
+        from torch.profiler import profile
+
+        with profile() as prof:
+            run = one_update(agent)
+            for _ in range(30):
+                run()
+        table = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=20)
+        print(table)
+
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        record = {
+            "benchmark": "profile_update",
+            "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+            "machine": {"cpu_model": cpu_model(), "torch": torch.__version__, "loadavg": os.getloadavg()},
+            "overrides": overrides,
+            "eager_parts_ms": parts,
+            "forward_backward_ms": versus,
+            "compile_s": {str(k): v[1] for k, v in compiled.items()},
+            "default_sizes_update_ms": default_sizes,
+            "profile_table": table,
+        }
+        args.out.write_text(json.dumps(record, indent=2) + "\n")
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
