@@ -21,8 +21,9 @@ Settings:
   collection: one env, one update per env step (``train_freq=1, gradient_steps=1``).
 
 Seeds are interleaved (seed 0: every learner, then seed 1, ...) so a drift in machine load hits
-all of them alike. The JSON is rewritten after every run, so an interrupted benchmark keeps what
-it measured.
+all of them alike. Each compiled run compiles from cold (dynamo reset, inductor's on-disk cache
+off), as a first ``python -m uavbls.train compile.enabled=true`` on a machine would. The JSON is
+rewritten after every run, so an interrupted benchmark keeps what it measured.
 
 Usage (from the repository root; needs ``pip install -e ".[bench]"`` for SB3)::
 
@@ -77,7 +78,7 @@ LEARNERS = ["sb3_sac", *OURS]
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--learners", nargs="+", default=["sb3_sac", "sac", "sac_pp", "sac_compiled"], choices=LEARNERS)
+    parser.add_argument("--learners", nargs="+", default=["sb3_sac", "sac", "sac_compiled", "sac_utd025", "sac_utd025_compiled", "sac_pp"], choices=LEARNERS)
     parser.add_argument("--max-frames", type=int, default=24576, help="env frames per run before giving up")
     parser.add_argument("--eval-every", type=int, default=2048, help="env frames between evaluations")
     parser.add_argument("--fraction", type=float, default=0.5, help="threshold = random + fraction·(greedy − random)")
@@ -133,6 +134,9 @@ def thresholds(seed: int, fraction: float) -> dict[str, float]:
 def run_ours(name: str, seed: int, threshold: float, args: argparse.Namespace) -> dict[str, Any]:
     config = compose_config([*OURS[name], f"seed={seed}", f"train.total_frames={args.max_frames}"])
     torch.set_num_threads(1)
+    # Every compiled run pays its compilation, as a fresh `python -m uavbls.train` would: dynamo
+    # would otherwise reuse the graph an earlier run in this process compiled for the same loss.
+    torch._dynamo.reset()
     seed_everything(seed)
     choices = resolve_choices(config)
     device = torch.device("cpu")
@@ -272,6 +276,8 @@ def summary_table(results: dict[str, Any], args: argparse.Namespace) -> list[str
 
 def main() -> None:
     args = parse_args()
+    # No on-disk inductor cache either: a compiled run's time includes a cold compile.
+    torch._inductor.config.fx_graph_cache = False
     results: dict[str, Any] = {
         "benchmark": "bench_quality",
         "command": " ".join(sys.argv),

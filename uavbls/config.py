@@ -131,7 +131,7 @@ COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-
 class CompileConfig:
     """``torch.compile`` of the loss computation (its backward is compiled too, by AOTAutograd).
 
-    Off by default: the first update pays ≈ 10–20 s of compilation on CPU, which a short run does
+    Off by default: the first update pays ≈ 6–16 s of compilation on CPU, which a short run does
     not win back (measured speed-ups are in docs/performance.md).
     """
 

@@ -1,0 +1,66 @@
+"""The benchmark scripts run and write the JSON docs/performance.md reads (tiny grids; the numbers
+themselves live in experiments/results/, measured, not asserted here)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from conftest import REPO
+
+from experiments.bench_scaling import fit_line
+
+
+def run_script(script: str, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, f"experiments/{script}", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+
+
+def test_fit_line_recovers_a_line_and_scores_noise_lower():
+    x = [1.0, 2.0, 4.0, 8.0]
+    exact = fit_line(x, [3.0 + 2.0 * v for v in x])
+    assert exact["c0"] == pytest.approx(3.0) and exact["c1"] == pytest.approx(2.0) and exact["r2"] == pytest.approx(1.0)
+    assert fit_line(x, [1.0, 5.0, 2.0, 4.0])["r2"] < 0.5
+
+
+@pytest.mark.slow
+def test_bench_scaling_quick_writes_rows_and_fits(tmp_path):
+    out = tmp_path / "scaling.json"
+    result = run_script("bench_scaling.py", "--quick", "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    record = json.loads(out.read_text())
+    assert {(row["n_sensors"], row["batch"]) for row in record["env"]} == {(10, 16), (10, 64), (20, 16), (20, 64)}
+    assert all(row["raw_step_s"] > 0 and row["step_s"] > 0 for row in record["env"])
+    assert {"env_raw_step_vs_NB", "update_vs_N_temporal", "update_vs_N_sensors", "update_vs_batch"} <= set(record["fits"])
+    widths = {row["n_sensors"]: row["observation_width"] for row in record["update"] if row["tokens"] == "temporal"}
+    assert widths[20] > widths[10]  # the observation grows with the number of sensors
+
+
+@pytest.mark.slow
+def test_bench_quality_quick_runs_against_sb3(tmp_path):
+    pytest.importorskip("stable_baselines3", reason="an optional benchmark dependency (pip install -e '.[bench]')")
+    out = tmp_path / "quality.json"
+    result = run_script("bench_quality.py", "--quick", "--learners", "sb3_sac", "sac", "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    record = json.loads(out.read_text())
+    assert set(record["runs"]) == {"sb3_sac/0", "sac/0"}
+    assert record["thresholds"]["0"]["random"] < record["thresholds"]["0"]["threshold"] < record["thresholds"]["0"]["greedy"]
+
+
+def test_sb3_benchmarks_say_how_to_install_sb3_when_it_is_missing(tmp_path):
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        result = run_script("bench_train.py", "--quick", "--out", str(tmp_path / "x.json"))
+        assert result.returncode != 0 and 'pip install -e ".[bench]"' in result.stderr
+    else:
+        pytest.skip("Stable-Baselines3 is installed here")
