@@ -131,8 +131,9 @@ COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-
 class CompileConfig:
     """``torch.compile`` of the loss computation (its backward is compiled too, by AOTAutograd).
 
-    Off by default: the first update pays ≈ 6–16 s of compilation on CPU, which a short run does
-    not win back (measured speed-ups are in docs/performance.md).
+    Off by default: on CPU inductor needs a C++ compiler at run time, and the first update pays
+    ≈ 6–16 s of compilation, which a short run barely wins back (docs/performance.md measures
+    both).
     """
 
     enabled: bool = False
