@@ -11,6 +11,7 @@ from uavbls.algos import ALGORITHMS, OffPolicyAlgorithm
 from uavbls.algos.base import TRANSITION_KEYS
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices
 from uavbls.config import to_config
+from uavbls.envs import ConfigError
 from uavbls.models.performer import MultiHeadAttention
 
 
@@ -160,3 +161,9 @@ def test_compiled_update_matches_eager(compose_config, algo):
     for a, b in zip(eager.actor.parameters(), compiled.actor.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
     assert any(not torch.equal(a, b) for a, b in zip(initial, eager.actor.parameters())), "the update did not move the actor"
+
+
+def test_compile_without_a_cpp_compiler_fails_with_a_clear_error(compose_config, monkeypatch):
+    monkeypatch.setenv("CXX", "/nonexistent/c++")
+    with pytest.raises(ConfigError, match="needs a C\\+\\+ compiler"):
+        build(compose_config, "sac", "compile.enabled=true")

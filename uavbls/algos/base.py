@@ -8,6 +8,8 @@ only say how to build their networks and loss and how one update uses the loss t
 
 from __future__ import annotations
 
+import os
+import shutil
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,7 +22,7 @@ from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule, SoftUpdate
 
-from uavbls.envs.config import require
+from uavbls.envs.config import ConfigError, require
 from uavbls.models.networks import ObservationLayout
 from uavbls.models.performer import redraw_favor_features
 from uavbls.replay import make_replay_buffer, mean_priority
@@ -74,6 +76,12 @@ class OffPolicyConfig(AlgoConfig):
         for name in ("lr_actor", "lr_critic"):
             require(getattr(self, name) > 0, f"algo.{name}", getattr(self, name), "must be > 0")
         require(0 < self.tau <= 1, "algo.tau", self.tau, "must lie in (0, 1]")
+
+
+def cpp_compiler() -> str | None:
+    """The C++ compiler inductor would use on CPU: $CXX, else the first of g++, c++, clang++ on PATH."""
+    candidates = [os.environ["CXX"]] if os.environ.get("CXX") else ["g++", "c++", "clang++"]
+    return next((path for path in map(shutil.which, candidates) if path), None)
 
 
 def adam(params, lr: float) -> torch.optim.Optimizer:
@@ -134,6 +142,11 @@ class Algorithm(ABC):
         settings = self.config.compile
         if not settings.enabled:
             return fn
+        if self.device.type == "cpu" and not cpp_compiler():
+            raise ConfigError(
+                "compile.enabled=true is invalid here: on CPU torch.compile's inductor needs a C++ compiler, "
+                "and none was found (CXX, g++, c++, clang++); install one or set compile.enabled=false"
+            )
         if self.device.type == "cpu" and settings.cpu_simdlen is not None:
             import torch._inductor.config as inductor_config
 
