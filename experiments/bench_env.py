@@ -18,7 +18,6 @@ Usage (from the repository root)::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -32,7 +31,7 @@ import tensordict
 import torch
 import torchrl
 
-from uavbls.benchmarking import cpu_model
+from uavbls.benchmarking import cpu_model, write_json
 from uavbls.envs import EnvConfig, UavBlsEnv
 from uavbls.envs.gym import UavBlsGymEnv
 
@@ -169,15 +168,13 @@ def main() -> None:
             f"{row['step_vs_gym']:>11,.1f}× | {row['raw_step_vs_gym']:>10,.1f}×"
         )
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     result = {
         "machine": info,
         "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
         "gym_loop": gym_result,
         "batched": rows,
     }
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_json(args.out, result)
 
 
 if __name__ == "__main__":

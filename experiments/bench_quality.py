@@ -34,7 +34,6 @@ Usage (from the repository root; needs ``pip install -e ".[bench]"`` for SB3)::
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import sys
@@ -59,7 +58,7 @@ except ImportError:  # an optional benchmark dependency
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
 from uavbls.baselines import make_baseline
 from uavbls.benchmarking import compose_config as compose_run_config
-from uavbls.benchmarking import cpu_model
+from uavbls.benchmarking import cpu_model, write_json
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
 from uavbls.config import Config
 from uavbls.evaluation import evaluate
@@ -299,7 +298,6 @@ def main() -> None:
         "thresholds": {},
         "runs": {},
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         scores = thresholds(seed, args.fraction)
         results["thresholds"][str(seed)] = scores
@@ -314,12 +312,11 @@ def main() -> None:
                 run = run_ours(learner, seed, scores["threshold"], args)
             run["time_to_threshold"] = time_to_threshold(run["curve"], scores["threshold"])
             results["runs"][f"{learner}/{seed}"] = run
-            args.out.write_text(json.dumps(results, indent=2))
+            write_json(args.out, results)  # after every run: an interrupted benchmark keeps what it measured
     results["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     results["table"] = summary_table(results, args)
-    args.out.write_text(json.dumps(results, indent=2))
     print("\n".join(results["table"]))
-    print(f"wrote {args.out}")
+    write_json(args.out, results)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,6 @@ Usage (from the repository root)::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -37,7 +36,7 @@ import torch
 import torchrl
 
 from uavbls.algos.base import TRANSITION_KEYS
-from uavbls.benchmarking import compose_config, cpu_model
+from uavbls.benchmarking import compose_config, cpu_model, write_json
 from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
 from uavbls.envs import UavBlsEnv
 
@@ -201,9 +200,7 @@ def main() -> None:
         "update": update_rows,
         "fits": fits,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_json(args.out, result)
 
 
 if __name__ == "__main__":

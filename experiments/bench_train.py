@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import os
 import platform
 import statistics
@@ -55,14 +54,11 @@ except ImportError:  # an optional benchmark dependency
         'pip install -e ".[bench]"  (or: pip install "stable-baselines3>=2.3")'
     )
 
-from hydra import compose, initialize_config_dir
 
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
-from uavbls.benchmarking import cpu_model
+from uavbls.benchmarking import compose_config, cpu_model, write_json
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
-from uavbls.config import register_configs, to_config
 
-REPO = Path(__file__).resolve().parents[1]
 HIDDEN = [256, 256]
 BATCH = 256
 
@@ -209,10 +205,7 @@ def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: arg
         f"replay.capacity={total + 10}",
         *extra,
     ]
-    register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=overrides)
-    return to_config(cfg), overrides
+    return compose_config(overrides), overrides
 
 
 def bench_ours(n_envs: int, args: argparse.Namespace, extra: list[str]) -> tuple[dict[str, Any], Any]:
@@ -415,9 +408,7 @@ def main() -> None:
         "matmul_peak_gflops": peak,
         "efficiency": efficiency,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_json(args.out, record)
 
 
 if __name__ == "__main__":

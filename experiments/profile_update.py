@@ -23,7 +23,6 @@ Usage (from the repository root)::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -34,7 +33,7 @@ from pathlib import Path
 import torch
 
 from uavbls.algos.base import TRANSITION_KEYS
-from uavbls.benchmarking import compose_config, cpu_model
+from uavbls.benchmarking import compose_config, cpu_model, write_json
 from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
 
 
@@ -212,7 +211,6 @@ def main() -> None:
         print(table)
 
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
         record = {
             "benchmark": "profile_update",
             "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
@@ -224,8 +222,7 @@ def main() -> None:
             "default_sizes_update_ms": default_sizes,
             "profile_table": table,
         }
-        args.out.write_text(json.dumps(record, indent=2) + "\n")
-        print(f"wrote {args.out}")
+        write_json(args.out, record)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import platform
 from pathlib import Path
 
@@ -29,3 +30,10 @@ def compose_config(overrides: list[str]) -> Config:
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return to_config(compose("config", overrides=["logger=none", "device=cpu", *overrides]))
+
+
+def write_json(path: Path, record: dict) -> None:
+    """Write a benchmark's result record (creating its folder) and say where."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"wrote {path}")
