@@ -64,3 +64,29 @@ def test_sb3_benchmarks_say_how_to_install_sb3_when_it_is_missing(tmp_path):
         assert result.returncode != 0 and 'pip install -e ".[bench]"' in result.stderr
     else:
         pytest.skip("Stable-Baselines3 is installed here")
+
+
+@pytest.mark.slow
+def test_bench_gpu_runs_its_sections_on_the_cpu(tmp_path):
+    out = tmp_path / "gpu.json"
+    result = run_script("bench_gpu.py", "--device", "cpu", "--quick", "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    record = json.loads(out.read_text())
+    assert record["machine"]["device"] == "cpu" and "finished_utc" in record
+    (env_row,) = record["env"]
+    assert env_row["batch_size"] == 64 and env_row["best_step_per_s"] > 0
+    (update_row,) = record["update"]
+    assert update_row["variant"] == "eager" and update_row["ms_per_update"] > 0
+    (train_row,) = record["training"]
+    assert "error" not in train_row and train_row["frames"] >= 512 and train_row["updates"] > 0
+
+
+def test_bench_gpu_without_cuda_says_so_instead_of_failing_inside(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is visible here")
+    result = run_script("bench_gpu.py", "--device", "cuda", "--out", str(tmp_path / "gpu.json"))
+    assert result.returncode == 2
+    assert "no CUDA device is visible here" in result.stderr and "--device cpu" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "gpu.json").exists()

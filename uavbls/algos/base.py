@@ -151,7 +151,17 @@ class Algorithm(ABC):
             import torch._inductor.config as inductor_config
 
             inductor_config.cpp.simdlen = settings.cpu_simdlen
-        return torch.compile(fn, mode=settings.mode)
+        compiled = torch.compile(fn, mode=settings.mode)
+        if self.device.type != "cuda" or settings.mode not in ("reduce-overhead", "max-autotune"):
+            return compiled
+
+        def new_step(*args: Any, **kwargs: Any) -> Any:
+            # CUDA graphs replay into the memory of their previous outputs: each call starts a new
+            # step, whose outputs may overwrite the last update's (already consumed) ones.
+            torch.compiler.cudagraph_mark_step_begin()
+            return compiled(*args, **kwargs)
+
+        return new_step
 
     def _after_update(self) -> None:
         self.updates += 1
