@@ -11,7 +11,9 @@ interleaved rounds (median of ``--rounds``):
 2. the loss forward + backward under ``torch.compile`` with inductor's CPU vector width
    (``cpp.simdlen``, bits) left to inductor, at 512 (AVX-512), 256 (AVX2) and 1 (scalar
    kernels, our ``compile.cpu_simdlen`` default), against eager;
-3. the whole update at the training defaults (128×128): SAC and SAC-PP, eager and compiled;
+3. the whole update at the training defaults (128×128): SAC and SAC-PP, eager and compiled,
+   against a plain-PyTorch SAC update of the same shapes and batch (no TensorDict, no TorchRL,
+   fused Adam: the least Python a SAC update needs, a floor for any library on this CPU);
 4. (``--profile``) a ``torch.profiler`` table of the top operators of 30 eager updates.
 
 Usage (from the repository root)::
@@ -23,6 +25,8 @@ Usage (from the repository root)::
 from __future__ import annotations
 
 import argparse
+import copy
+import math
 import os
 import statistics
 import sys
@@ -78,6 +82,70 @@ def one_update(agent) -> Callable[[], None]:
         if agent.replay_kind == "prioritized":
             agent.buffer.update_tensordict_priority(sample)
         agent._after_update()
+
+    return run
+
+
+def plain_torch_sac_update(obs_dim: int, action_dim: int, hidden: int, batch: int) -> Callable[[], None]:
+    """One SAC update written directly in PyTorch, CleanRL-style: the floor for the table of §3.
+
+    The arithmetic of ``SACLoss``'s update at the same shapes: a tanh-Gaussian actor, twin Qs
+    with target copies, the clipped double-Q target with the entropy term, the actor and
+    temperature losses, one backward, three fused Adam steps and a soft target update.
+    """
+
+    def mlp(n_in: int, n_out: int) -> torch.nn.Sequential:
+        return torch.nn.Sequential(
+            torch.nn.Linear(n_in, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, hidden), torch.nn.ReLU(),
+            torch.nn.Linear(hidden, n_out),
+        )
+
+    actor, q1, q2 = mlp(obs_dim, 2 * action_dim), mlp(obs_dim + action_dim, 1), mlp(obs_dim + action_dim, 1)
+    q1_target, q2_target = copy.deepcopy(q1), copy.deepcopy(q2)
+    q_params = [*q1.parameters(), *q2.parameters()]
+    target_params = [*q1_target.parameters(), *q2_target.parameters()]
+    log_alpha = torch.zeros(1, requires_grad=True)
+    optimizers = [
+        torch.optim.Adam(actor.parameters(), lr=3e-4, fused=True),
+        torch.optim.Adam(q_params, lr=3e-4, fused=True),
+        torch.optim.Adam([log_alpha], lr=3e-4, fused=True),
+    ]
+    obs, next_obs = torch.randn(batch, obs_dim), torch.randn(batch, obs_dim)
+    action = torch.rand(batch, action_dim) * 2 - 1
+    reward, done = torch.randn(batch, 1), torch.zeros(batch, 1)
+
+    def policy(o: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc, log_scale = actor(o).chunk(2, dim=-1)
+        log_scale = log_scale.clamp(-5.0, 2.0)
+        pre_tanh = loc + log_scale.exp() * torch.randn_like(loc)
+        log_prob = torch.distributions.Normal(loc, log_scale.exp()).log_prob(pre_tanh)
+        log_prob = log_prob - 2.0 * (math.log(2.0) - pre_tanh - torch.nn.functional.softplus(-2.0 * pre_tanh))
+        return torch.tanh(pre_tanh), log_prob.sum(-1, keepdim=True)
+
+    def run() -> None:
+        alpha = log_alpha.exp().detach()
+        with torch.no_grad():
+            next_action, next_log_prob = policy(next_obs)
+            next_input = torch.cat([next_obs, next_action], dim=-1)
+            next_q = torch.min(q1_target(next_input), q2_target(next_input)) - alpha * next_log_prob
+            target = reward + 0.99 * (1.0 - done) * next_q
+        data_input = torch.cat([obs, action], dim=-1)
+        loss_q = (q1(data_input) - target).pow(2).mean() + (q2(data_input) - target).pow(2).mean()
+        new_action, log_prob = policy(obs)
+        for p in q_params:  # the actor's loss must not move the critics
+            p.requires_grad_(False)
+        new_input = torch.cat([obs, new_action], dim=-1)
+        loss_actor = (alpha * log_prob - torch.min(q1(new_input), q2(new_input))).mean()
+        for p in q_params:
+            p.requires_grad_(True)
+        loss_alpha = -(log_alpha * (log_prob.detach() - action_dim)).mean()
+        for optimizer in optimizers:
+            optimizer.zero_grad(set_to_none=True)
+        (loss_q + loss_actor + loss_alpha).backward()
+        for optimizer in optimizers:
+            optimizer.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(target_params, q_params, 0.005)
 
     return run
 
@@ -194,6 +262,13 @@ def main() -> None:
     for name, extra in (("sac", ["algo=sac"]), ("sac_pp", ["algo=sac_pp"])):
         for mode, compile_flag in (("eager", []), ("compiled", ["compile.enabled=true"])):
             defaults[f"{name} {mode}"] = one_update(build_agent([*extra, *compile_flag])[0])
+    reference = build_agent(["algo=sac"])[0]
+    obs_dim = reference.buffer.sample()["observation"].shape[-1]
+    action_dim = reference.action_spec.shape[-1]
+    hidden = reference.config.model.critic_hidden[0]
+    defaults[f"plain PyTorch SAC ({hidden}×{hidden}), eager"] = plain_torch_sac_update(
+        obs_dim, action_dim, hidden, reference.algo.batch_size
+    )
     default_sizes = interleaved(defaults, args.rounds, args.per_round // 2)
     print("whole update at the training defaults, 128×128, batch 256 (median ms per update)")
     for name, ms in default_sizes.items():
