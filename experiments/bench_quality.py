@@ -18,7 +18,9 @@ Settings:
   one torch thread, built with the real factories;
 - SB3: ``SAC("MlpPolicy", gymnasium.make("uavbls/UavBls-v0"))`` with the same networks
   (128×128), batch, learning rates, γ, τ, learned temperature and random warm-up, and SB3's own
-  collection: one env, one update per env step (``train_freq=1, gradient_steps=1``).
+  collection: one env, one update per env step (``train_freq=1, gradient_steps=1``);
+- ``*_lr1e3_b512`` and ``*_h64_lr1e3``: both sides again with settings meant to need fewer
+  updates (learning rates 1e-3 with batch 512, or with 64×64 networks), SB3 getting the same.
 
 Seeds are interleaved (seed 0: every learner, then seed 1, ...) so a drift in machine load hits
 all of them alike. Each compiled run compiles from cold (dynamo reset, inductor's on-disk cache
@@ -71,7 +73,20 @@ OURS = {
     "sac_utd025": ["algo=sac", "algo.utd_ratio=0.25"],
     "sac_utd025_compiled": ["algo=sac", "algo.utd_ratio=0.25", "compile.enabled=true"],
 }
-LEARNERS = ["sb3_sac", *OURS]
+# Hyperparameters tried to need fewer updates (learning rates 1e-3, batch 512, or 64×64 networks),
+# each given to SB3 too: a setting must beat SB3 at SB3's own best, not at ours.
+FASTER = {
+    "lr1e3_b512": ["algo.lr_actor=1e-3", "algo.lr_critic=1e-3", "algo.lr_alpha=1e-3", "algo.batch_size=512"],
+    "h64_lr1e3": [
+        "algo.lr_actor=1e-3", "algo.lr_critic=1e-3", "algo.lr_alpha=1e-3",
+        "model.actor_hidden=[64,64]", "model.critic_hidden=[64,64]",
+    ],
+}
+OURS.update({f"sac_{name}": ["algo=sac", *overrides] for name, overrides in FASTER.items()})
+OURS.update({f"sac_{name}_compiled": [*OURS[f"sac_{name}"], "compile.enabled=true"] for name in FASTER})
+# SB3's learners: the overrides of our config whose settings it gets (see run_sb3).
+SB3 = {"sb3_sac": [], **{f"sb3_sac_{name}": overrides for name, overrides in FASTER.items()}}
+LEARNERS = [*SB3, *OURS]
 
 
 def parse_args() -> argparse.Namespace:
@@ -208,9 +223,12 @@ class EvalCallback(BaseCallback):
         return score < self.threshold
 
 
-def run_sb3(seed: int, threshold: float, args: argparse.Namespace) -> dict[str, Any]:
-    config = compose_config(["algo=sac", "model.actor=mlp", f"seed={seed}"])
+def run_sb3(name: str, seed: int, threshold: float, args: argparse.Namespace) -> dict[str, Any]:
+    config = compose_config(["algo=sac", "model.actor=mlp", *SB3[name], f"seed={seed}"])
     algo, model_cfg = config.algo, config.model
+    # SB3 takes one network shape for actor and critics and one learning rate for all three
+    # optimisers: only settings it can express are compared.
+    assert model_cfg.actor_hidden == model_cfg.critic_hidden and algo.lr_actor == algo.lr_critic == algo.lr_alpha
     torch.set_num_threads(1)
     env = gymnasium.make("uavbls/UavBls-v0")
     eval_env, eval_seed = eval_env_for(config)
@@ -229,9 +247,9 @@ def run_sb3(seed: int, threshold: float, args: argparse.Namespace) -> dict[str, 
         "device": "cpu",
     }
     model = SAC("MlpPolicy", env, **kwargs)
-    callback = EvalCallback("sb3_sac", seed, threshold, args, eval_env, eval_seed)
+    callback = EvalCallback(name, seed, threshold, args, eval_env, eval_seed)
     model.learn(total_timesteps=args.max_frames, callback=callback)
-    return {"curve": callback.curve, "kwargs": kwargs}
+    return {"curve": callback.curve, "kwargs": kwargs, "overrides": SB3[name]}
 
 
 def time_to_threshold(curve: list[dict[str, float]], threshold: float) -> dict[str, Any]:
@@ -306,8 +324,8 @@ def main() -> None:
             flush=True,
         )
         for learner in args.learners:
-            if learner == "sb3_sac":
-                run = run_sb3(seed, scores["threshold"], args)
+            if learner in SB3:
+                run = run_sb3(learner, seed, scores["threshold"], args)
             else:
                 run = run_ours(learner, seed, scores["threshold"], args)
             run["time_to_threshold"] = time_to_threshold(run["curve"], scores["threshold"])
