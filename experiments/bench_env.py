@@ -19,19 +19,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import gymnasium
-import tensordict
 import torch
-import torchrl
 
-from uavbls.benchmarking import cpu_model, write_json
+from uavbls.benchmarking import machine_info, write_json
 from uavbls.envs import EnvConfig, UavBlsEnv
 from uavbls.envs.gym import UavBlsGymEnv
 
@@ -55,24 +51,6 @@ def parse_args() -> argparse.Namespace:
     if args.device == "auto":
         args.device = "cuda" if torch.cuda.is_available() else "cpu"
     return args
-
-
-def machine_info(args: argparse.Namespace) -> dict[str, Any]:
-    info: dict[str, Any] = {
-        "cpu_model": cpu_model(),
-        "cpu_count": os.cpu_count(),
-        "torch_threads": torch.get_num_threads(),
-        "torch": torch.__version__,
-        "torchrl": torchrl.__version__,
-        "tensordict": tensordict.__version__,
-        "gymnasium": gymnasium.__version__,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "device": args.device,
-    }
-    if args.device == "cuda":
-        info["gpu"] = torch.cuda.get_device_name()
-    return info
 
 
 def timed(run: Callable[[int], None], steps: int, warmup: int, repeats: int, device: str) -> tuple[float, float]:
@@ -143,7 +121,7 @@ def bench_gym(args: argparse.Namespace) -> dict[str, float]:
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(args.threads)
-    info = machine_info(args)
+    info = {**machine_info(args.device), "gymnasium": gymnasium.__version__}
     load_before = os.getloadavg()
     gym_result = bench_gym(args)
     rows = [bench_batched(batch, args) for batch in args.batch_sizes]

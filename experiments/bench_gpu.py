@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 import time
@@ -38,13 +37,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import tensordict
 import torch
-import torchrl
 from bench_env import bench_batched
+from profile_update import one_update
 
 from uavbls.algos.base import TRANSITION_KEYS
-from uavbls.benchmarking import compose_config, cpu_model, write_json
+from uavbls.benchmarking import compose_config, machine_info, write_json
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
 
 VARIANTS: dict[str, list[str]] = {
@@ -83,27 +81,6 @@ def parse_args() -> argparse.Namespace:
     if args.device == "cpu" and "compiled + CUDA graphs" in args.variants:
         args.variants = [v for v in args.variants if v != "compiled + CUDA graphs"]  # CUDA graphs need CUDA
     return args
-
-
-def machine_info(device: torch.device) -> dict[str, Any]:
-    info: dict[str, Any] = {
-        "cpu_model": cpu_model(),
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "torchrl": torchrl.__version__,
-        "tensordict": tensordict.__version__,
-        "device": str(device),
-    }
-    if device.type == "cuda":
-        props = torch.cuda.get_device_properties(device)
-        info.update(
-            gpu=props.name,
-            gpu_memory_GiB=round(props.total_memory / 2**30, 1),
-            gpu_multiprocessors=props.multi_processor_count,
-            cuda=torch.version.cuda,
-        )
-    return info
 
 
 def synchronize(device: torch.device) -> None:
@@ -147,13 +124,11 @@ def time_update(algo: str, batch: int, variant: str, args: argparse.Namespace, d
     steps = max(32, -(-2 * batch // 64))
     agent.buffer.extend(env.rollout(steps, break_when_any_done=False).select(*TRANSITION_KEYS).reshape(-1))
 
+    update = one_update(agent)
+
     def updates(n: int) -> None:
         for _ in range(n):
-            sample = agent.buffer.sample()
-            agent.update(sample)
-            if agent.replay_kind == "prioritized":
-                agent.buffer.update_tensordict_priority(sample)
-            agent._after_update()
+            update()
 
     start = time.perf_counter()
     updates(3)  # compiles, and CUDA graphs record on their first calls

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 from pathlib import Path
+from typing import Any
 
+import tensordict
+import torch
+import torchrl
 from hydra import compose, initialize_config_dir
 
 from uavbls.config import Config, register_configs, to_config
@@ -22,6 +27,31 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
+
+
+def machine_info(device: str | torch.device) -> dict[str, Any]:
+    """What a benchmark's numbers were measured on: CPU, versions, threads, and the GPU if ``device`` is CUDA."""
+    device = torch.device(device)
+    info: dict[str, Any] = {
+        "cpu_model": cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "tensordict": tensordict.__version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "device": str(device),
+    }
+    if device.type == "cuda":
+        props = torch.cuda.get_device_properties(device)
+        info.update(
+            gpu=props.name,
+            gpu_memory_GiB=round(props.total_memory / 2**30, 1),
+            gpu_multiprocessors=props.multi_processor_count,
+            cuda=torch.version.cuda,
+        )
+    return info
 
 
 def compose_config(overrides: list[str]) -> Config:
