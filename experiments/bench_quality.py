@@ -22,6 +22,12 @@ Settings:
 - ``*_lr1e3_b512`` and ``*_h64_lr1e3``: both sides again with settings meant to need fewer
   updates (learning rates 1e-3 with batch 512, or with 64×64 networks), SB3 getting the same.
 
+After the runs (unless ``--no-floor``), the same process times a framework-free SAC update
+(``experiments/profile_update.py``'s ``plain_torch_sac_update``, eager and compiled, the faster
+counted) at each of our learners' network and batch sizes, and prints the least training time any
+implementation of that many updates could take, ``updates to threshold × floor``, beside 1/5 of
+SB3's time: the 5× target measured against the floor in one run.
+
 Seeds are interleaved (seed 0: every learner, then seed 1, ...) so a drift in machine load hits
 all of them alike. Each compiled run compiles from cold (dynamo reset, inductor's on-disk cache
 off), as a first ``python -m uavbls.train compile.enabled=true`` on a machine would. The JSON is
@@ -98,6 +104,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--fraction", type=float, default=0.5, help="threshold = random + fraction·(greedy − random)")
     parser.add_argument("--out", type=Path, default=Path("experiments/results/bench_quality.json"))
     parser.add_argument("--quick", action="store_true", help="a smoke run: seed 0, 4096 frames, eval every 1024")
+    parser.add_argument("--no-floor", action="store_true", help="skip timing the framework-free SAC update after the runs")
     args = parser.parse_args()
     if args.quick:
         args.seeds, args.max_frames, args.eval_every = [0], 4096, 1024
@@ -291,6 +298,67 @@ def summary_table(results: dict[str, Any], args: argparse.Namespace) -> list[str
     return lines
 
 
+def floor_bound(results: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+    """Per learner of ours: its median updates to threshold × the framework-free update's time."""
+    from profile_update import interleaved, plain_torch_sac_update  # the script beside this one
+
+    torch.set_num_threads(1)
+    shapes: dict[str, tuple[int, int, int, int]] = {}
+    for learner in args.learners:
+        if learner in SB3:
+            continue
+        config = compose_config(OURS[learner])
+        env, _ = eval_env_for(config)
+        hidden = config.model.critic_hidden
+        assert len(set(hidden)) == 1, f"{learner}: the floor update has square hidden layers"
+        obs_dim = env.observation_spec["observation"].shape[-1]
+        shapes[learner] = (obs_dim, env.action_spec_unbatched.shape[-1], hidden[0], config.algo.batch_size)
+    floor_ms: dict[str, float] = {}
+    for shape in sorted(set(shapes.values())):
+        variants = {f"{name}": plain_torch_sac_update(*shape, compiled=name == "compiled") for name in ("eager", "compiled")}
+        timings = interleaved(variants, rounds=8, per_round=20)
+        floor_ms[str(shape)] = min(timings.values())
+        print(f"framework-free SAC update at (obs, action, hidden, batch) = {shape}: "
+              + ", ".join(f"{k} {v:.2f} ms" for k, v in timings.items()), flush=True)
+
+    def median_of(learner: str, key: str) -> float | None:
+        hits = [run["time_to_threshold"] for name, run in results["runs"].items() if name.startswith(f"{learner}/")]
+        if not hits or not all(hit["reached"] for hit in hits):
+            return None
+        return statistics.median(hit[key] for hit in hits)
+
+    bounds: dict[str, Any] = {}
+    for learner, shape in shapes.items():
+        updates = median_of(learner, "updates")
+        if updates is None:
+            continue
+        # The SB3 run with the same settings, and SB3 at its defaults, where they were run.
+        matching = next((name for name, overrides in SB3.items() if name != "sb3_sac" and set(overrides) <= set(OURS[learner])), "sb3_sac")
+        targets = {name: median_of(name, "seconds") for name in {matching, "sb3_sac"}}
+        bounds[learner] = {
+            "median_updates": updates,
+            "floor_ms": floor_ms[str(shape)],
+            "floor_bound_s": updates * floor_ms[str(shape)] / 1e3,
+            "ours_median_s": median_of(learner, "seconds"),
+            "sb3_fifth_s": {name: seconds / 5 for name, seconds in targets.items() if seconds is not None},
+        }
+    return {"floor_ms": floor_ms, "bounds": bounds}
+
+
+def floor_table(floor: dict[str, Any]) -> list[str]:
+    lines = [
+        "| learner | median updates to threshold | floor ms/update | updates × floor (s) | ours (s) | 1/5 of SB3's median (s) |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for learner, row in floor["bounds"].items():
+        fifths = ", ".join(f"{name} {seconds:.1f}" for name, seconds in sorted(row["sb3_fifth_s"].items())) or "—"
+        lines.append(
+            f"| {learner} | {row['median_updates']:.0f} | {row['floor_ms']:.2f} | {row['floor_bound_s']:.1f} "
+            f"| {row['ours_median_s']:.0f} | {fifths} |"
+        )
+    return lines
+
+
 def main() -> None:
     args = parse_args()
     # No on-disk inductor cache either: a compiled run's time includes a cold compile.
@@ -331,9 +399,13 @@ def main() -> None:
             run["time_to_threshold"] = time_to_threshold(run["curve"], scores["threshold"])
             results["runs"][f"{learner}/{seed}"] = run
             write_json(args.out, results)  # after every run: an interrupted benchmark keeps what it measured
-    results["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     results["table"] = summary_table(results, args)
     print("\n".join(results["table"]))
+    if not args.no_floor:
+        results["floor"] = floor_bound(results, args)
+        results["floor_table"] = floor_table(results["floor"])
+        print("\n".join(results["floor_table"]))
+    results["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     write_json(args.out, results)
 
 

@@ -11,10 +11,13 @@ interleaved rounds (median of ``--rounds``):
 2. the loss forward + backward under ``torch.compile`` with inductor's CPU vector width
    (``cpp.simdlen``, bits) left to inductor, at 512 (AVX-512), 256 (AVX2) and 1 (scalar
    kernels, our ``compile.cpu_simdlen`` default), against eager;
-3. the whole update at the training defaults (128×128): SAC and SAC-PP, eager and compiled,
-   against a plain-PyTorch SAC update of the same shapes and batch (no TensorDict, no TorchRL,
-   fused Adam: the least Python a SAC update needs, a floor for any library on this CPU);
-4. (``--profile``) a ``torch.profiler`` table of the top operators of 30 eager updates.
+3. one compiled kernel that writes a bool tensor (a ReLU's mask, saved for the backward) per
+   vector width, against eager: the reason the vectorised kernels lose on this CPU;
+4. the whole update at the training defaults (128×128): SAC and SAC-PP, eager and compiled,
+   against a plain-PyTorch SAC update of the same shapes and batch, eager and compiled (no
+   TensorDict, no TorchRL, fused Adam: the least Python a SAC update needs, a floor for any
+   library on this CPU);
+5. (``--profile``) a ``torch.profiler`` table of the top operators of 30 eager updates.
 
 Usage (from the repository root)::
 
@@ -25,7 +28,6 @@ Usage (from the repository root)::
 from __future__ import annotations
 
 import argparse
-import copy
 import math
 import os
 import statistics
@@ -86,28 +88,36 @@ def one_update(agent) -> Callable[[], None]:
     return run
 
 
-def plain_torch_sac_update(obs_dim: int, action_dim: int, hidden: int, batch: int) -> Callable[[], None]:
+def plain_torch_sac_update(
+    obs_dim: int, action_dim: int, hidden: int, batch: int, compiled: bool = False
+) -> Callable[[], None]:
     """One SAC update written directly in PyTorch, CleanRL-style: the floor for the table of §3.
 
     The arithmetic of ``SACLoss``'s update at the same shapes: a tanh-Gaussian actor, twin Qs
-    with target copies, the clipped double-Q target with the entropy term, the actor and
-    temperature losses, one backward, three fused Adam steps and a soft target update.
+    with target copies, the clipped double-Q target with the entropy term, the actor loss through
+    the critics' detached weights, the temperature loss, one backward, three fused Adam steps and a
+    soft target update. Networks are bare weight tensors, so ``compiled=True`` puts the whole loss
+    (forward and, through AOTAutograd, backward) under ``torch.compile`` with no module machinery.
     """
 
-    def mlp(n_in: int, n_out: int) -> torch.nn.Sequential:
-        return torch.nn.Sequential(
-            torch.nn.Linear(n_in, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, hidden), torch.nn.ReLU(),
-            torch.nn.Linear(hidden, n_out),
-        )
+    def mlp(n_in: int, n_out: int) -> list[torch.Tensor]:
+        params = []
+        for fan_in, fan_out in ((n_in, hidden), (hidden, hidden), (hidden, n_out)):
+            layer = torch.nn.Linear(fan_in, fan_out)
+            params += [layer.weight.detach().requires_grad_(), layer.bias.detach().requires_grad_()]
+        return params
+
+    def forward(params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        x = torch.relu(torch.nn.functional.linear(x, params[0], params[1]))
+        x = torch.relu(torch.nn.functional.linear(x, params[2], params[3]))
+        return torch.nn.functional.linear(x, params[4], params[5])
 
     actor, q1, q2 = mlp(obs_dim, 2 * action_dim), mlp(obs_dim + action_dim, 1), mlp(obs_dim + action_dim, 1)
-    q1_target, q2_target = copy.deepcopy(q1), copy.deepcopy(q2)
-    q_params = [*q1.parameters(), *q2.parameters()]
-    target_params = [*q1_target.parameters(), *q2_target.parameters()]
+    q1_target, q2_target = [p.detach().clone() for p in q1], [p.detach().clone() for p in q2]
     log_alpha = torch.zeros(1, requires_grad=True)
     optimizers = [
-        torch.optim.Adam(actor.parameters(), lr=3e-4, fused=True),
-        torch.optim.Adam(q_params, lr=3e-4, fused=True),
+        torch.optim.Adam(actor, lr=3e-4, fused=True),
+        torch.optim.Adam([*q1, *q2], lr=3e-4, fused=True),
         torch.optim.Adam([log_alpha], lr=3e-4, fused=True),
     ]
     obs, next_obs = torch.randn(batch, obs_dim), torch.randn(batch, obs_dim)
@@ -115,38 +125,44 @@ def plain_torch_sac_update(obs_dim: int, action_dim: int, hidden: int, batch: in
     reward, done = torch.randn(batch, 1), torch.zeros(batch, 1)
 
     def policy(o: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        loc, log_scale = actor(o).chunk(2, dim=-1)
-        log_scale = log_scale.clamp(-5.0, 2.0)
-        pre_tanh = loc + log_scale.exp() * torch.randn_like(loc)
-        log_prob = torch.distributions.Normal(loc, log_scale.exp()).log_prob(pre_tanh)
+        loc, log_scale = forward(actor, o).chunk(2, dim=-1)
+        scale = log_scale.clamp(-5.0, 2.0).exp()
+        noise = torch.randn_like(loc)
+        pre_tanh = loc + scale * noise
+        log_prob = -0.5 * noise.pow(2) - scale.log() - 0.5 * math.log(2 * math.pi)
         log_prob = log_prob - 2.0 * (math.log(2.0) - pre_tanh - torch.nn.functional.softplus(-2.0 * pre_tanh))
         return torch.tanh(pre_tanh), log_prob.sum(-1, keepdim=True)
 
-    def run() -> None:
+    def total_loss() -> torch.Tensor:
         alpha = log_alpha.exp().detach()
         with torch.no_grad():
             next_action, next_log_prob = policy(next_obs)
             next_input = torch.cat([next_obs, next_action], dim=-1)
-            next_q = torch.min(q1_target(next_input), q2_target(next_input)) - alpha * next_log_prob
-            target = reward + 0.99 * (1.0 - done) * next_q
+            next_q = torch.min(forward(q1_target, next_input), forward(q2_target, next_input))
+            target = reward + 0.99 * (1.0 - done) * (next_q - alpha * next_log_prob)
         data_input = torch.cat([obs, action], dim=-1)
-        loss_q = (q1(data_input) - target).pow(2).mean() + (q2(data_input) - target).pow(2).mean()
+        loss_q = (forward(q1, data_input) - target).pow(2).mean() + (forward(q2, data_input) - target).pow(2).mean()
         new_action, log_prob = policy(obs)
-        for p in q_params:  # the actor's loss must not move the critics
-            p.requires_grad_(False)
         new_input = torch.cat([obs, new_action], dim=-1)
-        loss_actor = (alpha * log_prob - torch.min(q1(new_input), q2(new_input))).mean()
-        for p in q_params:
-            p.requires_grad_(True)
+        # The actor's loss goes through the critics' detached weights: it must not move them.
+        q_new = torch.min(forward([p.detach() for p in q1], new_input), forward([p.detach() for p in q2], new_input))
+        loss_actor = (alpha * log_prob - q_new).mean()
         loss_alpha = -(log_alpha * (log_prob.detach() - action_dim)).mean()
+        return loss_q + loss_actor + loss_alpha
+
+    loss_fn = torch.compile(total_loss) if compiled else total_loss
+    q_params, target_params = [*q1, *q2], [*q1_target, *q2_target]
+
+    def run() -> None:
         for optimizer in optimizers:
             optimizer.zero_grad(set_to_none=True)
-        (loss_q + loss_actor + loss_alpha).backward()
+        loss_fn().backward()
         for optimizer in optimizers:
             optimizer.step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, q_params, 0.005)
 
+    run.state = {"actor": actor, "critics": q_params, "targets": target_params, "log_alpha": [log_alpha]}  # type: ignore[attr-defined]
     return run
 
 
@@ -257,6 +273,23 @@ def main() -> None:
         print(f"  {name:32s} {ms:7.2f} ms")
     print("  compile time: " + ", ".join(f"{label} {seconds:.1f} s" for label, (_, seconds) in compiled.items()))
 
+    # Why vectorised kernels lose here: a kernel that writes a bool tensor (each ReLU's mask, saved
+    # for the backward), alone, at one ReLU's size (batch × 128), per vector width.
+    x = torch.randn(256, 128)
+
+    def mask_eager(t: torch.Tensor) -> torch.Tensor:
+        return t <= 0
+
+    mask_variants: dict[str, Callable[[], object]] = {"eager `x <= 0`": lambda: mask_eager(x)}
+    for label, simdlen in (("inductor's choice", None), ("512 (AVX-512)", 512), ("256 (AVX2)", 256), ("1 (scalar)", 1)):
+        # Each torch.compile wrapper compiles its own kernel: dynamo guards its cache on the backend.
+        fn = torch.compile(lambda t: t <= 0, options={"cpp.simdlen": simdlen})
+        mask_variants[f"compiled, simdlen {label}"] = lambda fn=fn: fn(x)
+    mask_us = {name: 1e3 * ms for name, ms in interleaved(mask_variants, args.rounds, 200).items()}
+    print("writing a 256×128 bool mask (median µs per call)")
+    for name, us in mask_us.items():
+        print(f"  {name:32s} {us:7.1f} µs")
+
     # The defaults of `python -m uavbls.train` (128×128, batch 256): SAC and SAC-PP, eager and compiled.
     defaults: dict[str, Callable[[], None]] = {}
     for name, extra in (("sac", ["algo=sac"]), ("sac_pp", ["algo=sac_pp"])):
@@ -266,9 +299,9 @@ def main() -> None:
     obs_dim = reference.buffer.sample()["observation"].shape[-1]
     action_dim = reference.action_spec.shape[-1]
     hidden = reference.config.model.critic_hidden[0]
-    defaults[f"plain PyTorch SAC ({hidden}×{hidden}), eager"] = plain_torch_sac_update(
-        obs_dim, action_dim, hidden, reference.algo.batch_size
-    )
+    for compiled_floor in (False, True):  # compiled with the settings our compiled agents just set
+        label = f"plain PyTorch SAC ({hidden}×{hidden}), {'compiled' if compiled_floor else 'eager'}"
+        defaults[label] = plain_torch_sac_update(obs_dim, action_dim, hidden, reference.algo.batch_size, compiled_floor)
     default_sizes = interleaved(defaults, args.rounds, args.per_round // 2)
     print("whole update at the training defaults, 128×128, batch 256 (median ms per update)")
     for name, ms in default_sizes.items():
@@ -294,6 +327,7 @@ def main() -> None:
             "eager_parts_ms": parts,
             "forward_backward_ms": versus,
             "compile_s": {str(k): v[1] for k, v in compiled.items()},
+            "bool_mask_store_us": mask_us,
             "default_sizes_update_ms": default_sizes,
             "profile_table": table,
         }

@@ -133,9 +133,7 @@ def test_memory_per_stored_transition_fits_a_million_transitions_in_a_few_gb(com
 @pytest.mark.parametrize("algo", ["sac_pp", "td3", "ppo"])
 def test_compiled_update_matches_eager(compose_config, algo):
     """compile.enabled=true changes speed, not the math: updates from identical states give the
-    same parameters (inductor's RNG falls back to eager's, so both draw the same noise)."""
-    import torch._inductor.config as inductor_config
-
+    same parameters (compile.fallback_random, on by default, makes both draw the same noise)."""
     agents = []
     for extra in ([], ["compile.enabled=true"]):
         torch.manual_seed(0)
@@ -149,18 +147,31 @@ def test_compiled_update_matches_eager(compose_config, algo):
     if isinstance(eager, OffPolicyAlgorithm):
         eager.buffer.extend(batch.select(*TRANSITION_KEYS).reshape(-1))
         batch = eager.buffer.sample()  # SAC-PP's carries the importance weights
-    with inductor_config.patch(fallback_random=True):
-        for agent in agents:
-            torch.manual_seed(1)
-            if isinstance(agent, OffPolicyAlgorithm):
-                for _ in range(2):  # TD3 steps its actor every second update
-                    agent.update(batch.clone())
-                    agent._after_update()
-            else:
-                agent.learn(batch.clone())
+    for agent in agents:
+        torch.manual_seed(1)
+        if isinstance(agent, OffPolicyAlgorithm):
+            for _ in range(2):  # TD3 steps its actor every second update
+                agent.update(batch.clone())
+                agent._after_update()
+        else:
+            agent.learn(batch.clone())
     for a, b in zip(eager.actor.parameters(), compiled.actor.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
     assert any(not torch.equal(a, b) for a, b in zip(initial, eager.actor.parameters())), "the update did not move the actor"
+
+
+def test_compile_settings_reach_torch(compose_config, monkeypatch):
+    """The compile group's settings are what inductor reads when the loss first compiles."""
+    import torch._inductor.config as inductor_config
+
+    monkeypatch.setattr(inductor_config, "fallback_random", inductor_config.fallback_random)  # restored after
+    monkeypatch.setattr(inductor_config.cpp, "simdlen", inductor_config.cpp.simdlen)
+    build(compose_config, "sac", "compile.enabled=true", "compile.fallback_random=false", "compile.cpu_simdlen=256")
+    assert inductor_config.fallback_random is False
+    assert inductor_config.cpp.simdlen == 256
+    build(compose_config, "sac", "compile.enabled=true")
+    assert inductor_config.fallback_random is True
+    assert inductor_config.cpp.simdlen == 1
 
 
 def test_compile_without_a_cpp_compiler_fails_with_a_clear_error(compose_config, monkeypatch):

@@ -9,9 +9,11 @@ import subprocess
 import sys
 
 import pytest
+import torch
 from conftest import REPO
 
 from experiments.bench_scaling import fit_line
+from experiments.profile_update import plain_torch_sac_update
 
 
 def run_script(script: str, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -54,6 +56,17 @@ def test_bench_quality_quick_runs_against_sb3(tmp_path):
     record = json.loads(out.read_text())
     assert set(record["runs"]) == {"sb3_sac/0", "sac/0"}
     assert record["thresholds"]["0"]["random"] < record["thresholds"]["0"]["threshold"] < record["thresholds"]["0"]["greedy"]
+    assert list(record["floor"]["floor_ms"]) == ["(62, 3, 128, 256)"]  # timed at our SAC's own shapes
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_framework_free_floor_update_moves_every_part(compiled):
+    """The floor that bounds time to quality does a whole SAC update: actor, critics, temperature, targets."""
+    run = plain_torch_sac_update(obs_dim=6, action_dim=2, hidden=8, batch=16, compiled=compiled)
+    before = {name: [t.detach().clone() for t in tensors] for name, tensors in run.state.items()}
+    run()
+    for name, tensors in run.state.items():
+        assert all(not torch.equal(a, b) for a, b in zip(before[name], tensors, strict=True)), f"{name} did not move"
 
 
 def test_sb3_benchmarks_say_how_to_install_sb3_when_it_is_missing(tmp_path):

@@ -138,6 +138,9 @@ class CompileConfig:
 
     enabled: bool = False
     mode: str = "default"  # torch.compile mode: default | reduce-overhead (CUDA graphs) | max-autotune | max-autotune-no-cudagraphs
+    # Inductor's fallback_random: compiled code draws its random numbers with eager's kernels, so a
+    # compiled update samples the same noise as the eager one for a seed (and learns the same).
+    fallback_random: bool = True
     # Inductor's CPU vector width in bits (its cpp.simdlen): 512 = AVX-512, 256 = AVX2, 1 = scalar
     # kernels, null = inductor's choice. 1 because on the project's Xeon every vectorised variant
     # made the compiled SAC loss no faster than eager, while scalar kernels made it ≈ 1.3× faster

@@ -147,9 +147,12 @@ class Algorithm(ABC):
                 "compile.enabled=true is invalid here: on CPU torch.compile's inductor needs a C++ compiler, "
                 "and none was found (CXX, g++, c++, clang++); install one or set compile.enabled=false"
             )
-        if self.device.type == "cpu" and settings.cpu_simdlen is not None:
-            import torch._inductor.config as inductor_config
+        import torch._inductor.config as inductor_config
 
+        # Process-wide settings, read when a call compiles (the backward's at its first backward):
+        # set from this agent's config each time, so the agent built last decides.
+        inductor_config.fallback_random = settings.fallback_random
+        if self.device.type == "cpu":
             inductor_config.cpp.simdlen = settings.cpu_simdlen
         compiled = torch.compile(fn, mode=settings.mode)
         if self.device.type != "cuda" or settings.mode not in ("reduce-overhead", "max-autotune"):
