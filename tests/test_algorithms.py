@@ -160,18 +160,18 @@ def test_compiled_update_matches_eager(compose_config, algo):
     assert any(not torch.equal(a, b) for a, b in zip(initial, eager.actor.parameters())), "the update did not move the actor"
 
 
-def test_compile_settings_reach_torch(compose_config, monkeypatch):
+def test_compile_settings_reach_torch(compose_config):
     """The compile group's settings are what inductor reads when the loss first compiles."""
     import torch._inductor.config as inductor_config
 
-    monkeypatch.setattr(inductor_config, "fallback_random", inductor_config.fallback_random)  # restored after
-    monkeypatch.setattr(inductor_config.cpp, "simdlen", inductor_config.cpp.simdlen)
-    build(compose_config, "sac", "compile.enabled=true", "compile.fallback_random=false", "compile.cpu_simdlen=256")
-    assert inductor_config.fallback_random is False
-    assert inductor_config.cpp.simdlen == 256
-    build(compose_config, "sac", "compile.enabled=true")
-    assert inductor_config.fallback_random is True
-    assert inductor_config.cpp.simdlen == 1
+    # patch() restores both on exit (pytest's monkeypatch would delete them from torch's config).
+    with inductor_config.patch({"fallback_random": inductor_config.fallback_random, "cpp.simdlen": inductor_config.cpp.simdlen}):
+        build(compose_config, "sac", "compile.enabled=true", "compile.fallback_random=false", "compile.cpu_simdlen=256")
+        assert inductor_config.fallback_random is False
+        assert inductor_config.cpp.simdlen == 256
+        build(compose_config, "sac", "compile.enabled=true")
+        assert inductor_config.fallback_random is True
+        assert inductor_config.cpp.simdlen == 1
 
 
 def test_compile_without_a_cpp_compiler_fails_with_a_clear_error(compose_config, monkeypatch):
