@@ -299,7 +299,8 @@ def summary_table(results: dict[str, Any], args: argparse.Namespace) -> list[str
 
 
 def floor_bound(results: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
-    """Per learner of ours: its median updates to threshold × the framework-free update's time."""
+    """Per learner of ours: its median updates to threshold × the framework-free MLP SAC update's time
+    at its critic width and batch (a lower bound for SAC-PP too, whose update does more)."""
     from profile_update import interleaved, plain_torch_sac_update  # the script beside this one
 
     torch.set_num_threads(1)
@@ -315,7 +316,7 @@ def floor_bound(results: dict[str, Any], args: argparse.Namespace) -> dict[str, 
         shapes[learner] = (obs_dim, env.action_spec_unbatched.shape[-1], hidden[0], config.algo.batch_size)
     floor_ms: dict[str, float] = {}
     for shape in sorted(set(shapes.values())):
-        variants = {f"{name}": plain_torch_sac_update(*shape, compiled=name == "compiled") for name in ("eager", "compiled")}
+        variants = {name: plain_torch_sac_update(*shape, compiled=name == "compiled") for name in ("eager", "compiled")}
         timings = interleaved(variants, rounds=8, per_round=20)
         floor_ms[str(shape)] = min(timings.values())
         print(f"framework-free SAC update at (obs, action, hidden, batch) = {shape}: "
