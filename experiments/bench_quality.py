@@ -333,8 +333,10 @@ def floor_bound(results: dict[str, Any], args: argparse.Namespace) -> dict[str, 
         updates = median_of(learner, "updates")
         if updates is None:
             continue
-        # The SB3 run with the same settings, and SB3 at its defaults, where they were run.
-        matching = next((name for name, overrides in SB3.items() if name != "sb3_sac" and set(overrides) <= set(OURS[learner])), "sb3_sac")
+        # The SB3 run with the same settings (sac_<setting>[_compiled] -> sb3_sac_<setting>), and SB3
+        # at its defaults, where they were run.
+        matching = f"sb3_{learner.removesuffix('_compiled')}"
+        matching = matching if matching in SB3 else "sb3_sac"
         targets = {name: median_of(name, "seconds") for name in {matching, "sb3_sac"}}
         bounds[learner] = {
             "median_updates": updates,

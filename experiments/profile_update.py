@@ -276,11 +276,7 @@ def main() -> None:
     # Why vectorised kernels lose here: a kernel that writes a bool tensor (each ReLU's mask, saved
     # for the backward), alone, at one ReLU's size (batch × 128), per vector width.
     x = torch.randn(256, 128)
-
-    def mask_eager(t: torch.Tensor) -> torch.Tensor:
-        return t <= 0
-
-    mask_variants: dict[str, Callable[[], object]] = {"eager `x <= 0`": lambda: mask_eager(x)}
+    mask_variants: dict[str, Callable[[], object]] = {"eager `x <= 0`": lambda: x <= 0}
     for label, simdlen in (("inductor's choice", None), ("512 (AVX-512)", 512), ("256 (AVX2)", 256), ("1 (scalar)", 1)):
         # Each torch.compile wrapper compiles its own kernel: dynamo guards its cache on the backend.
         fn = torch.compile(lambda t: t <= 0, options={"cpp.simdlen": simdlen})
