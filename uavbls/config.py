@@ -31,6 +31,9 @@ class ModelConfig:
     actor_hidden: list[int] = field(default_factory=lambda: [128, 128])  # MLP actor / Performer head widths
     critic_hidden: list[int] = field(default_factory=lambda: [128, 128])  # Q-network (or PPO value) widths
     activation: str = "relu"  # "relu" | "tanh" | "elu"
+    # "layer": a LayerNorm after each hidden layer of the Q (or value) networks, as FastSAC's and
+    # FastTD3's critics, against value overestimation when few large updates meet much new data.
+    critic_norm: str = "none"  # "none" | "layer"
     # Performer actor (Choromanski et al. 2021). "temporal": the last `history` observations are the
     # tokens (the paper's temporal-dependency motivation); "sensors": one token per sensor plus a
     # UAV token, which makes the actor independent of the number of sensors.
@@ -55,6 +58,9 @@ class ModelConfig:
             "model.activation",
             self.activation,
             "must be 'relu', 'tanh' or 'elu'",
+        )
+        require(
+            self.critic_norm in ("none", "layer"), "model.critic_norm", self.critic_norm, "must be 'none' or 'layer'"
         )
         require(self.tokens in ("temporal", "sensors"), "model.tokens", self.tokens, "must be 'temporal' or 'sensors'")
         require(

@@ -19,12 +19,15 @@ from uavbls.models.performer import PerformerEncoder
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 
 
-def mlp(in_features: int, out_features: int, hidden: list[int], activation: str) -> MLP:
+def mlp(in_features: int, out_features: int, hidden: list[int], activation: str, layer_norm: bool = False) -> MLP:
+    """An MLP; ``layer_norm`` puts a LayerNorm after each hidden linear layer, before its activation."""
+    norm = {"norm_class": nn.LayerNorm, "norm_kwargs": [{"normalized_shape": w} for w in hidden]} if layer_norm else {}
     return MLP(
         in_features=in_features,
         out_features=out_features,
         num_cells=list(hidden),
         activation_class=ACTIVATIONS[activation],
+        **norm,
     )
 
 
@@ -148,13 +151,20 @@ def make_q_network(
     """Q(s, a) MLP (``out_features`` > 1 gives TQC's quantiles)."""
     width = observation_width(layout, model, actor_kind) + action_spec.shape[-1]
     return ValueOperator(
-        mlp(width, out_features, model.critic_hidden, model.activation), in_keys=["observation", "action"]
+        mlp(width, out_features, model.critic_hidden, model.activation, model.critic_norm == "layer"),
+        in_keys=["observation", "action"],
     )
 
 
 def make_value_network(layout: ObservationLayout, model: ModelConfig, actor_kind: str) -> ValueOperator:
     """State value V(s) MLP (PPO)."""
     return ValueOperator(
-        mlp(observation_width(layout, model, actor_kind), 1, model.critic_hidden, model.activation),
+        mlp(
+            observation_width(layout, model, actor_kind),
+            1,
+            model.critic_hidden,
+            model.activation,
+            model.critic_norm == "layer",
+        ),
         in_keys=["observation"],
     )
