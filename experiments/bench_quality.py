@@ -1,428 +1,318 @@
-"""Time to quality: wall-clock training seconds until the deterministic evaluation first reaches a
-fixed threshold, for our SAC and SAC-PP (batched env, their defaults) and Stable-Baselines3's SAC.
+"""Time to quality: training wall seconds until the deterministic evaluation on the held-out
+episodes first reaches Greedy at full power and the planned Tour, for each of our five learners in
+its ``regime=parallel`` settings, next to Stable-Baselines3's SAC and PPO on the Gymnasium view.
 
-The threshold is fixed before any learner runs, from two baselines evaluated on the same held-out
-episodes: ``random + fraction · (greedy − random)`` of the evaluation objective
-(``eval/episode_reward``), with ``--fraction`` 0.5 by default.
+``python -m experiments.bench_quality [--budget-s 300] [--parallel 2] [--learners ...] [--out FILE]``
+(``--quick``: 12-second budgets, a smoke run)
 
-Every learner is evaluated every ``--eval-every`` env frames on the same 8 held-out episodes
-(``uavbls.evaluation.evaluate`` on the batched env, deterministic actions); the clock is paused
-while it evaluates, so the time is training time only (collection + updates). A run stops at the
-first evaluation that reaches the threshold, or at ``--max-frames``, in which case its time is
-reported as "not reached" with a lower bound.
+**One search, the same for every learner.** Each learner (ours and SB3's) gets the same grid of
+``GRID`` points (today the observation: the paper's state or ``rich``), each trained once on
+seed 0 for ``--budget-s`` wall seconds of training; the point with the best *plateau* (the mean of
+the last ``PLATEAU_POINTS`` evaluations, robust to the ±50 swings between evaluations) is then
+trained on ``--seeds`` (1 and 2 by default), and the learner's time-to-quality row is taken over
+seed 0's run of that point and those seeds: three seeds in all. Seed 0 chose the point, for every
+learner alike; the per-seed numbers are in the JSON.
 
-Settings:
+**Protocol.** Every run evaluates deterministically on the same ``eval.episodes`` = 16 held-out
+episodes of its seed (``seed + eval.seed_offset``), with the clock paused while it evaluates,
+and is compared with Greedy at full power and the Tour evaluated on those same episodes.
+- Ours: ``uavbls.train.Training`` (the CLI's pipeline) with ``train.max_wall_s`` = budget, every
+  ``train.eval_every_frames`` of the regime; ``experiments.learning_curves`` records the curve.
+- SB3: its defaults (``SAC("MlpPolicy", env)``: one env, one 256-sample update per step, 256×256
+  networks; ``PPO("MlpPolicy", ...)`` on ``make_vec_env(n_envs=8)``: 2048-step rollouts, 10
+  epochs of 64), on ``gymnasium.make("uavbls/UavBls-v0", config=<the same env config>)``,
+  evaluated every ``--sb3-eval-every-s`` seconds of training with its deterministic policy
+  (``policy._predict``, squashed or clipped into the action box as ``predict`` does).
+Each run is a fresh process (as a fresh ``python -m uavbls.train`` would be), ``threads=1``
+(our default), ``--parallel`` of them at once: on the 2-core CPU that is one core per run, the
+same for every learner. The JSON is rewritten after every run and read back at start, so an
+interrupted benchmark keeps what it measured and runs only what is missing.
 
-- ours: ``python -m uavbls.train`` defaults (``algo=sac`` or ``algo=sac_pp``): 8 envs, 64 frames
-  per collector step, 0.5 updates per frame, 128×128 networks, batch 256, 2048 random frames,
-  one torch thread, built with the real factories;
-- SB3: ``SAC("MlpPolicy", gymnasium.make("uavbls/UavBls-v0"))`` with the same networks
-  (128×128), batch, learning rates, γ, τ, learned temperature and random warm-up, and SB3's own
-  collection: one env, one update per env step (``train_freq=1, gradient_steps=1``);
-- ``*_lr1e3_b512`` and ``*_h64_lr1e3``: both sides again with settings meant to need fewer
-  updates (learning rates 1e-3 with batch 512, or with 64×64 networks), SB3 getting the same.
-
-After the runs (unless ``--no-floor``), the same process times a framework-free SAC update
-(``experiments/profile_update.py``'s ``plain_torch_sac_update``, eager and compiled, the faster
-counted) at each of our learners' network and batch sizes, and prints the least training time any
-implementation of that many updates could take, ``updates to threshold × floor``, beside 1/5 of
-SB3's time: the 5× target measured against the floor in one run.
-
-Seeds are interleaved (seed 0: every learner, then seed 1, ...) so a drift in machine load hits
-all of them alike. Each compiled run compiles from cold (dynamo reset, inductor's on-disk cache
-off), as a first ``python -m uavbls.train compile.enabled=true`` on a machine would. The JSON is
-rewritten after every run, so an interrupted benchmark keeps what it measured.
-
-Usage (from the repository root; needs ``pip install -e ".[bench]"`` for SB3)::
-
-    python experiments/bench_quality.py --out experiments/results/bench_quality.json
-    python experiments/bench_quality.py --quick        # 1 seed, small budget: a smoke run
+Needs ``pip install -e ".[bench]"`` (Stable-Baselines3).
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
+import json
 import statistics
-import sys
 import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-import gymnasium
-import torch
-import torchrl
-
-try:
-    import stable_baselines3
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback
-except ImportError:  # an optional benchmark dependency
-    sys.exit(
-        "experiments/bench_quality.py needs Stable-Baselines3, an optional benchmark dependency: "
-        'pip install -e ".[bench]"  (or: pip install "stable-baselines3>=2.3")'
-    )
-
-import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
-from uavbls.baselines import make_baseline
-from uavbls.benchmarking import compose_config as compose_run_config
-from uavbls.benchmarking import cpu_model, write_json
-from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
-from uavbls.config import Config
-from uavbls.evaluation import evaluate
-
-OURS = {
-    "sac": ["algo=sac"],
-    "sac_pp": ["algo=sac_pp"],
-    "sac_compiled": ["algo=sac", "compile.enabled=true"],
-    # Half the updates per frame: does the threshold still come at the same frames?
-    "sac_utd025": ["algo=sac", "algo.utd_ratio=0.25"],
-    "sac_utd025_compiled": ["algo=sac", "algo.utd_ratio=0.25", "compile.enabled=true"],
-}
-# Hyperparameters tried to need fewer updates (learning rates 1e-3, batch 512, or 64×64 networks),
-# each given to SB3 too: a setting must beat SB3 at SB3's own best, not at ours.
-FASTER = {
-    "lr1e3_b512": ["algo.lr_actor=1e-3", "algo.lr_critic=1e-3", "algo.lr_alpha=1e-3", "algo.batch_size=512"],
-    "h64_lr1e3": [
-        "algo.lr_actor=1e-3",
-        "algo.lr_critic=1e-3",
-        "algo.lr_alpha=1e-3",
-        "model.actor_hidden=[64,64]",
-        "model.critic_hidden=[64,64]",
-    ],
-}
-OURS.update({f"sac_{name}": ["algo=sac", *overrides] for name, overrides in FASTER.items()})
-OURS.update({f"sac_{name}_compiled": [*OURS[f"sac_{name}"], "compile.enabled=true"] for name in FASTER})
-# SB3's learners: the overrides of our config whose settings it gets (see run_sb3).
-SB3 = {"sb3_sac": [], **{f"sb3_sac_{name}": overrides for name, overrides in FASTER.items()}}
-LEARNERS = [*SB3, *OURS]
+OBJECTIVE = "eval/episode_reward"
+OURS = ("sac_pp", "sac", "td3", "tqc", "ppo")
+SB3_LEARNERS = ("sb3_sac", "sb3_ppo")
+# The grid every learner is tuned over, as overrides of our config (SB3 gets the same env config).
+GRID: dict[str, list[str]] = {"paper": ["env.observation=paper"], "rich": ["env.observation=rich"]}
+PLATEAU_POINTS = 3
+COMMON = [
+    "eval.episodes=16",
+    "threads=1",
+    "train.total_frames=1_000_000_000",  # the wall budget ends every run
+    "train.checkpoint_every_frames=1_000_000_000",
+    "train.checkpoint_replay=false",
+]
 
 
-def parse_args() -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument(
-        "--learners",
-        nargs="+",
-        default=["sb3_sac", "sac", "sac_compiled", "sac_utd025", "sac_utd025_compiled", "sac_pp"],
-        choices=LEARNERS,
-    )
-    parser.add_argument("--max-frames", type=int, default=24576, help="env frames per run before giving up")
-    parser.add_argument("--eval-every", type=int, default=2048, help="env frames between evaluations")
-    parser.add_argument("--fraction", type=float, default=0.5, help="threshold = random + fraction·(greedy − random)")
-    parser.add_argument("--out", type=Path, default=Path("experiments/results/bench_quality.json"))
-    parser.add_argument("--quick", action="store_true", help="a smoke run: seed 0, 4096 frames, eval every 1024")
-    parser.add_argument(
-        "--no-floor", action="store_true", help="skip timing the framework-free SAC update after the runs"
-    )
-    args = parser.parse_args()
-    if args.quick:
-        args.seeds, args.max_frames, args.eval_every = [0], 4096, 1024
-    if args.eval_every % 64:
-        parser.error(f"--eval-every={args.eval_every} must be a multiple of 64, our frames per collector step")
-    if not 0 < args.fraction <= 1:
-        parser.error(f"--fraction={args.fraction} must lie in (0, 1]")
-    return args
+def plateau(curve: list[dict[str, float]]) -> float:
+    """The mean objective of the last ``PLATEAU_POINTS`` evaluations of a curve."""
+    tail = [p[OBJECTIVE] for p in curve[-PLATEAU_POINTS:]]
+    return sum(tail) / len(tail) if tail else float("-inf")
 
 
-def compose_config(overrides: list[str]) -> Config:
-    return compose_run_config(["threads=1", "train.progress=false", *overrides])
+# ---------------------------------------------------------------------------------------- runs
+def run_ours(learner: str, point: str, seed: int, budget_s: float) -> dict[str, Any]:
+    from experiments.learning_curves import run_trial
+
+    overrides = [f"algo={learner}", *GRID[point], *COMMON]
+    return run_trial(f"{learner}/{point}", overrides, seed, budget_s)
 
 
 class Clock:
-    """Training time with evaluations cut out."""
+    """Training seconds with evaluations cut out."""
 
     def __init__(self) -> None:
-        self.start = time.perf_counter()
-        self.paused = 0.0
+        self.start, self.paused = time.perf_counter(), 0.0
 
-    def pause(self) -> float:
-        """Stop counting; return the training seconds so far."""
-        self._paused_at = time.perf_counter()
-        return self._paused_at - self.start - self.paused
+    def seconds(self) -> float:
+        return time.perf_counter() - self.start - self.paused
 
-    def resume(self) -> None:
-        self.paused += time.perf_counter() - self._paused_at
+    def pause(self):
+        started = time.perf_counter()
+        return lambda: setattr(self, "paused", self.paused + time.perf_counter() - started)
 
 
-def eval_env_for(config: Config):
-    choices = resolve_choices(config)
-    env = make_env(config, choices, batch_size=config.eval.episodes, device=torch.device("cpu"), seed=config.seed)
-    return env, config.seed + config.eval.seed_offset
+def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: float) -> dict[str, Any]:
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
 
+    from experiments.learning_curves import compose_run, first_time_reaching
+    from uavbls.builders import make_env, resolve_choices
+    from uavbls.config import to_config
+    from uavbls.envs.gym import ENV_ID
+    from uavbls.evaluation import evaluate, reference_summaries
 
-def thresholds(seed: int, fraction: float) -> dict[str, float]:
-    config = compose_config(["algo=sac", "model.actor=mlp", f"seed={seed}"])
-    env, eval_seed = eval_env_for(config)
-    scores = {
-        name: evaluate(env, make_baseline(name, env), seed=eval_seed)[0]["eval/episode_reward"]
-        for name in ("random", "greedy")
-    }
-    scores["threshold"] = scores["random"] + fraction * (scores["greedy"] - scores["random"])
-    return scores
-
-
-def run_ours(name: str, seed: int, threshold: float, args: argparse.Namespace) -> dict[str, Any]:
-    config = compose_config([*OURS[name], f"seed={seed}", f"train.total_frames={args.max_frames}"])
     torch.set_num_threads(1)
-    # Every compiled run pays its compilation, as a fresh `python -m uavbls.train` would: dynamo
-    # would otherwise reuse the graph an earlier run in this process compiled for the same loss.
-    torch._dynamo.reset()
-    seed_everything(seed)
-    choices = resolve_choices(config)
-    device = torch.device("cpu")
-    env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=seed)
-    eval_env, eval_seed = eval_env_for(config)
-    agent = make_agent(config, choices, env, device)
-    collector = make_collector(config, env, agent, device)
-    curve: list[dict[str, float]] = []
-    clock, next_eval = Clock(), args.eval_every
-    for batch in collector:
-        agent.learn(batch)
-        if agent.frames >= next_eval:
-            next_eval += args.eval_every
-            seconds = clock.pause()
-            score = evaluate(eval_env, agent.eval_policy, seed=eval_seed)[0]["eval/episode_reward"]
-            curve.append({"frames": agent.frames, "updates": agent.updates, "train_s": seconds, "score": score})
-            print(
-                f"  {name:12s} seed {seed} frames {agent.frames:6d} train {seconds:7.1f} s  score {score:8.1f}",
-                flush=True,
-            )
-            if score >= threshold or agent.frames >= args.max_frames:
-                break
-            clock.resume()
-    collector.shutdown()
-    return {"curve": curve, "overrides": OURS[name]}
+    # Our config with an MLP actor gives the env config and the evaluation episodes SB3 is held to.
+    config = to_config(compose_run(["algo=sac", "model.actor=mlp", *GRID[point], *COMMON, f"seed={seed}"]))
+    eval_env = make_env(config, resolve_choices(config), batch_size=config.eval.episodes, device="cpu", seed=seed)
+    eval_seed = seed + config.eval.seed_offset
+    env_kwargs = {"config": config.env}
+    if learner == "sb3_sac":
+        model = SAC(
+            "MlpPolicy", make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs=env_kwargs), seed=seed, device="cpu"
+        )
+    else:
+        model = PPO(
+            "MlpPolicy", make_vec_env(ENV_ID, n_envs=8, seed=seed, env_kwargs=env_kwargs), seed=seed, device="cpu"
+        )
+    low, high = (torch.as_tensor(b) for b in (model.action_space.low, model.action_space.high))
+    assert model.observation_space.shape[-1] == eval_env.observation_spec["observation"].shape[-1]
 
-
-class Sb3Policy:
-    """SB3's deterministic actor as a policy of our batched eval env (tanh output → action box)."""
-
-    def __init__(self, model: SAC, action_spec) -> None:
-        self.model = model
-        self.low, self.high = action_spec.space.low, action_spec.space.high
-
-    def __call__(self, td):
+    def policy(td):
         with torch.no_grad():
-            squashed = self.model.policy.actor(td["observation"], deterministic=True)
-        td["action"] = self.low + 0.5 * (squashed + 1.0) * (self.high - self.low)
+            action = model.policy._predict(td["observation"], deterministic=True)
+        if model.policy.squash_output:  # SAC: tanh output in [-1, 1] → the box
+            action = low + 0.5 * (action + 1.0) * (high - low)
+        td["action"] = torch.clamp(action, low, high)
         return td
 
+    curve: list[dict[str, float]] = []
+    clock = Clock()
 
-class EvalCallback(BaseCallback):
-    def __init__(
-        self, name: str, seed: int, threshold: float, args: argparse.Namespace, eval_env, eval_seed: int
-    ) -> None:
-        super().__init__()
-        self.name, self.seed, self.threshold, self.args = name, seed, threshold, args
-        self.eval_env, self.eval_seed = eval_env, eval_seed
-        self.curve: list[dict[str, float]] = []
-        self.clock: Clock | None = None
+    def evaluation() -> dict[str, float]:
+        resume = clock.pause()
+        metrics = evaluate(eval_env, policy, seed=eval_seed)[0]
+        point = {"wall_s": clock.seconds(), "frames": model.num_timesteps, "updates": model._n_updates}
+        curve.append({**point, **{k: v for k, v in metrics.items() if not k.endswith("_std")}})
+        print(f"  {learner}/{point} seed {seed}: {curve[-1]['wall_s']:.0f} s {metrics[OBJECTIVE]:+.1f}", flush=True)
+        resume()
+        return metrics
 
-    def _on_training_start(self) -> None:
-        self.clock = Clock()
+    class Watch(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_eval = eval_every_s
 
-    def _on_step(self) -> bool:
-        if self.num_timesteps % self.args.eval_every:
-            return True
-        assert self.clock is not None
-        seconds = self.clock.pause()
-        policy = Sb3Policy(self.model, self.eval_env.action_spec_unbatched)
-        score = evaluate(self.eval_env, policy, seed=self.eval_seed)[0]["eval/episode_reward"]
-        self.curve.append(
-            {"frames": self.num_timesteps, "updates": self.model._n_updates, "train_s": seconds, "score": score}
-        )
-        print(
-            f"  {self.name:12s} seed {self.seed} frames {self.num_timesteps:6d} train {seconds:7.1f} s  score {score:8.1f}",
-            flush=True,
-        )
-        self.clock.resume()
-        return score < self.threshold
+        def _on_step(self) -> bool:
+            seconds = clock.seconds()
+            if seconds >= self.next_eval or seconds >= budget_s:
+                self.next_eval += eval_every_s
+                evaluation()
+            return clock.seconds() < budget_s
 
-
-def run_sb3(name: str, seed: int, threshold: float, args: argparse.Namespace) -> dict[str, Any]:
-    config = compose_config(["algo=sac", "model.actor=mlp", *SB3[name], f"seed={seed}"])
-    algo, model_cfg = config.algo, config.model
-    # SB3 takes one network shape for actor and critics and one learning rate for all three
-    # optimisers: only settings it can express are compared.
-    assert model_cfg.actor_hidden == model_cfg.critic_hidden and algo.lr_actor == algo.lr_critic == algo.lr_alpha
-    torch.set_num_threads(1)
-    env = gymnasium.make("uavbls/UavBls-v0")
-    eval_env, eval_seed = eval_env_for(config)
-    assert env.observation_space.shape[-1] == eval_env.observation_spec["observation"].shape[-1]
-    kwargs = {
-        "policy_kwargs": {"net_arch": list(model_cfg.actor_hidden)},
-        "learning_rate": algo.lr_actor,
-        "batch_size": algo.batch_size,
-        "gamma": algo.gamma,
-        "tau": algo.tau,
-        "learning_starts": algo.init_random_frames,
-        "buffer_size": args.max_frames + 10,
-        "train_freq": 1,
-        "gradient_steps": 1,
+    start = time.perf_counter()
+    model.learn(total_timesteps=10**12, callback=Watch())
+    final = evaluation() if not curve or curve[-1]["frames"] != model.num_timesteps else curve[-1]
+    references = reference_summaries(eval_env, seed=eval_seed)
+    record: dict[str, Any] = {
+        "trial": f"{learner}/{point}",
+        "overrides": GRID[point],
         "seed": seed,
-        "device": "cpu",
+        "frames": model.num_timesteps,
+        "updates": model._n_updates,
+        "total_s": time.perf_counter() - start,
+        "final": final,
+        "curve": curve,
+        "references": {k: v[OBJECTIVE] for k, v in references.items() if isinstance(v, dict)},
+        "sb3": {"class": type(model).__name__, "n_envs": model.n_envs, "defaults": True},
     }
-    model = SAC("MlpPolicy", env, **kwargs)
-    callback = EvalCallback(name, seed, threshold, args, eval_env, eval_seed)
-    model.learn(total_timesteps=args.max_frames, callback=callback)
-    return {"curve": callback.curve, "kwargs": kwargs, "overrides": SB3[name]}
+    for label in ("greedy_full", "tour"):
+        record[f"time_to_{label}_s"] = first_time_reaching(curve, record["references"][label])
+    return record
 
 
-def time_to_threshold(curve: list[dict[str, float]], threshold: float) -> dict[str, Any]:
-    for point in curve:
-        if point["score"] >= threshold:
-            return {
-                "reached": True,
-                "seconds": point["train_s"],
-                "frames": point["frames"],
-                "updates": point["updates"],
-            }
-    last = curve[-1] if curve else {"train_s": 0.0, "frames": 0, "updates": 0}
-    return {"reached": False, "seconds_at_least": last["train_s"], "frames_at_least": last["frames"]}
+def run_job(learner: str, point: str, seed: int, budget_s: float, sb3_eval_every_s: float) -> dict[str, Any]:
+    if learner in SB3_LEARNERS:
+        return run_sb3(learner, point, seed, budget_s, sb3_eval_every_s)
+    return run_ours(learner, point, seed, budget_s)
 
 
-def summary_table(results: dict[str, Any], args: argparse.Namespace) -> list[str]:
-    lines = [
-        "| learner | seeds reached | median s to threshold | per seed (s; '>' = not reached) | frames to threshold |",
-        "|---|---:|---:|---|---|",
-    ]
-    for learner in args.learners:
-        runs = [results["runs"][key] for key in results["runs"] if key.startswith(f"{learner}/")]
-        if not runs:
+# ---------------------------------------------------------------------------------------- table
+def chosen_point(runs: dict[str, dict[str, Any]], learner: str) -> str | None:
+    """The grid point whose seed-0 run has the best plateau, once every point has run."""
+    scores = {p: runs.get(key(learner, p, 0)) for p in GRID}
+    if any(r is None for r in scores.values()):
+        return None
+    return max(GRID, key=lambda p: plateau(scores[p]["curve"]))
+
+
+def key(learner: str, point: str, seed: int) -> str:
+    return f"{learner}/{point}/{seed}"
+
+
+def learner_rows(results: dict[str, Any], seeds: list[int]) -> list[dict[str, Any]]:
+    rows = []
+    for learner in results["learners"]:
+        point = chosen_point(results["runs"], learner)
+        if point is None:
             continue
-        cells, frames, reached = [], [], []
-        for run in runs:
-            hit = run["time_to_threshold"]
-            if hit["reached"]:
-                cells.append(f"{hit['seconds']:.0f}")
-                frames.append(str(hit["frames"]))
-                reached.append(hit["seconds"])
-            else:
-                cells.append(f">{hit['seconds_at_least']:.0f}")
-                frames.append(f">{hit['frames_at_least']}")
-        median = f"{statistics.median(reached):.0f}" if len(reached) == len(runs) else "—"
-        lines.append(
-            f"| {learner} | {len(reached)}/{len(runs)} | {median} | {', '.join(cells)} | {', '.join(frames)} |"
-        )
-    return lines
-
-
-def floor_bound(results: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
-    """Per learner of ours: its median updates to threshold × the framework-free MLP SAC update's time
-    at its critic width and batch (a lower bound for SAC-PP too, whose update does more)."""
-    from profile_update import interleaved, plain_torch_sac_update  # the script beside this one
-
-    torch.set_num_threads(1)
-    shapes: dict[str, tuple[int, int, int, int]] = {}
-    for learner in args.learners:
-        if learner in SB3:
-            continue
-        config = compose_config(OURS[learner])
-        env, _ = eval_env_for(config)
-        hidden = config.model.critic_hidden
-        assert len(set(hidden)) == 1, f"{learner}: the floor update has square hidden layers"
-        obs_dim = env.observation_spec["observation"].shape[-1]
-        shapes[learner] = (obs_dim, env.action_spec_unbatched.shape[-1], hidden[0], config.algo.batch_size)
-    floor_ms: dict[str, float] = {}
-    for shape in sorted(set(shapes.values())):
-        variants = {name: plain_torch_sac_update(*shape, compiled=name == "compiled") for name in ("eager", "compiled")}
-        timings = interleaved(variants, rounds=8, per_round=20)
-        floor_ms[str(shape)] = min(timings.values())
-        print(
-            f"framework-free SAC update at (obs, action, hidden, batch) = {shape}: "
-            + ", ".join(f"{k} {v:.2f} ms" for k, v in timings.items()),
-            flush=True,
-        )
-
-    def median_of(learner: str, key: str) -> float | None:
-        hits = [run["time_to_threshold"] for name, run in results["runs"].items() if name.startswith(f"{learner}/")]
-        if not hits or not all(hit["reached"] for hit in hits):
-            return None
-        return statistics.median(hit[key] for hit in hits)
-
-    bounds: dict[str, Any] = {}
-    for learner, shape in shapes.items():
-        updates = median_of(learner, "updates")
-        if updates is None:
-            continue
-        # The SB3 run with the same settings (sac_<setting>[_compiled] -> sb3_sac_<setting>), and SB3
-        # at its defaults, where they were run.
-        matching = f"sb3_{learner.removesuffix('_compiled')}"
-        matching = matching if matching in SB3 else "sb3_sac"
-        targets = {name: median_of(name, "seconds") for name in {matching, "sb3_sac"}}
-        bounds[learner] = {
-            "median_updates": updates,
-            "floor_ms": floor_ms[str(shape)],
-            "floor_bound_s": updates * floor_ms[str(shape)] / 1e3,
-            "ours_median_s": median_of(learner, "seconds"),
-            "sb3_fifth_s": {name: seconds / 5 for name, seconds in targets.items() if seconds is not None},
+        runs = [results["runs"][k] for s in [0, *seeds] if (k := key(learner, point, s)) in results["runs"]]
+        row: dict[str, Any] = {"learner": learner, "point": point, "seeds": [r["seed"] for r in runs]}
+        row["grid_plateaus"] = {p: plateau(results["runs"][key(learner, p, 0)]["curve"]) for p in GRID}
+        for label in ("greedy_full", "tour"):
+            times = [r[f"time_to_{label}_s"] for r in runs]
+            reached = [t for t in times if t is not None]
+            row[f"{label}_reached"] = len(reached)
+            row[f"{label}_median_s"] = statistics.median(reached) if len(reached) == len(runs) else None
+            row[f"{label}_times_s"] = times
+        row["plateaus"] = [plateau(r["curve"]) for r in runs]
+        row["references"] = {
+            label: statistics.mean(r["references"][label] for r in runs) for label in ("greedy_full", "tour", "random")
         }
-    return {"floor_ms": floor_ms, "bounds": bounds}
+        row["frames"] = [r["frames"] for r in runs]
+        rows.append(row)
+    return rows
 
 
-def floor_table(floor: dict[str, Any]) -> list[str]:
+def format_table(rows: list[dict[str, Any]], budget_s: float) -> str:
+    def times(values: list[float | None]) -> str:
+        return ", ".join(f"{t:.0f}" if t is not None else f">{budget_s:.0f}" for t in values)
+
     lines = [
-        "| learner | median updates to threshold | floor ms/update | updates × floor (s) | ours (s) | 1/5 of SB3's median (s) |",
-        "|---|---:|---:|---:|---:|---|",
+        "| learner | grid point (plateau paper / rich, seed 0) | plateau per seed | "
+        "reached Greedy | s to Greedy (per seed) | reached Tour | s to Tour (per seed) |",
+        "|---|---|---|---:|---|---:|---|",
     ]
-    for learner, row in floor["bounds"].items():
-        fifths = ", ".join(f"{name} {seconds:.1f}" for name, seconds in sorted(row["sb3_fifth_s"].items())) or "—"
+    for row in rows:
+        grid = " / ".join(f"{row['grid_plateaus'][p]:+.0f}" for p in GRID)
+        n = len(row["seeds"])
         lines.append(
-            f"| {learner} | {row['median_updates']:.0f} | {row['floor_ms']:.2f} | {row['floor_bound_s']:.1f} "
-            f"| {row['ours_median_s']:.0f} | {fifths} |"
+            f"| {row['learner']} | {row['point']} ({grid}) | {', '.join(f'{v:+.0f}' for v in row['plateaus'])} "
+            f"| {row['greedy_full_reached']}/{n} | {times(row['greedy_full_times_s'])} "
+            f"| {row['tour_reached']}/{n} | {times(row['tour_times_s'])} |"
         )
-    return lines
+    return "\n".join(lines)
 
 
+def speedups(rows: list[dict[str, Any]], budget_s: float) -> dict[str, Any]:
+    """Best of ours against best of SB3 at each threshold: medians where every seed reached it; a
+    learner that never reached it counts as > the budget, so its ratio is a lower bound."""
+    out: dict[str, Any] = {}
+
+    def best(label: str, names: tuple[str, ...]) -> tuple[float | None, str | None]:
+        reached = [(r[f"{label}_median_s"], r["learner"]) for r in rows if r["learner"] in names]
+        reached = [c for c in reached if c[0] is not None]
+        return min(reached) if reached else (None, None)
+
+    for label in ("greedy_full", "tour"):
+        ours_s, ours = best(label, OURS)
+        sb3_s, sb3 = best(label, SB3_LEARNERS)
+        entry = {"ours": ours, "ours_s": ours_s, "sb3": sb3, "sb3_s": sb3_s}
+        if ours_s is not None:
+            entry["speedup"] = sb3_s / ours_s if sb3_s is not None else None
+            entry["speedup_at_least"] = budget_s / ours_s if sb3_s is None else None
+        out[label] = entry
+    return out
+
+
+# ---------------------------------------------------------------------------------------- main
 def main() -> None:
-    args = parse_args()
-    # No on-disk inductor cache either: a compiled run's time includes a cold compile.
-    torch._inductor.config.fx_graph_cache = False
-    results: dict[str, Any] = {
-        "benchmark": "bench_quality",
-        "command": " ".join(sys.argv),
-        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": {
-            "cpu": cpu_model(),
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "torchrl": torchrl.__version__,
-            "stable_baselines3": stable_baselines3.__version__,
-            "gymnasium": gymnasium.__version__,
-        },
-        "settings": {
-            "max_frames": args.max_frames,
-            "eval_every": args.eval_every,
-            "fraction": args.fraction,
-            "seeds": args.seeds,
-        },
-        "thresholds": {},
-        "runs": {},
-    }
-    for seed in args.seeds:
-        scores = thresholds(seed, args.fraction)
-        results["thresholds"][str(seed)] = scores
-        print(
-            f"seed {seed}: random {scores['random']:.1f}, greedy {scores['greedy']:.1f} -> threshold {scores['threshold']:.1f}",
-            flush=True,
-        )
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--learners", nargs="+", default=[*OURS, *SB3_LEARNERS], choices=[*OURS, *SB3_LEARNERS])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="seeds after seed 0 chose the grid point")
+    parser.add_argument("--budget-s", type=float, default=300.0, help="training wall seconds per run")
+    parser.add_argument(
+        "--sb3-eval-every-s", type=float, default=20.0, help="SB3: training seconds between evaluations"
+    )
+    parser.add_argument("--parallel", type=int, default=2, help="runs at once, each a fresh process on one thread")
+    parser.add_argument("--out", type=Path, default=Path("experiments/results/bench_quality.json"))
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 12 s budgets, seed 1 after seed 0")
+    args = parser.parse_args()
+    if args.quick:
+        args.budget_s, args.seeds, args.sb3_eval_every_s = 12.0, [1], 4.0
+    if 0 in args.seeds:
+        parser.error("--seeds: seed 0 is the grid's seed; give the others")
+
+    from uavbls.benchmarking import machine_info, write_json
+
+    results: dict[str, Any] = json.loads(args.out.read_text()) if args.out.exists() else {"runs": {}}
+    if results.get("budget_s", args.budget_s) != args.budget_s:
+        parser.error(f"{args.out} holds runs of --budget-s {results['budget_s']}: use another --out")
+    results.update(
+        benchmark="bench_quality",
+        machine=machine_info("cpu"),
+        budget_s=args.budget_s,
+        grid=GRID,
+        learners=args.learners,
+        seeds=[0, *args.seeds],
+        command="python -m experiments.bench_quality "
+        + " ".join(
+            f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
+            for k, v in vars(args).items()
+        ),
+    )
+
+    def pending() -> list[tuple[str, str, int]]:
+        jobs = [(learner, p, 0) for learner in args.learners for p in GRID]
         for learner in args.learners:
-            if learner in SB3:
-                run = run_sb3(learner, seed, scores["threshold"], args)
-            else:
-                run = run_ours(learner, seed, scores["threshold"], args)
-            run["time_to_threshold"] = time_to_threshold(run["curve"], scores["threshold"])
-            results["runs"][f"{learner}/{seed}"] = run
-            write_json(args.out, results)  # after every run: an interrupted benchmark keeps what it measured
-    results["table"] = summary_table(results, args)
-    print("\n".join(results["table"]))
-    if not args.no_floor:
-        results["floor"] = floor_bound(results, args)
-        results["floor_table"] = floor_table(results["floor"])
-        print("\n".join(results["floor_table"]))
-    results["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    write_json(args.out, results)
+            if (point := chosen_point(results["runs"], learner)) is not None:
+                jobs += [(learner, point, s) for s in args.seeds]
+        return [job for job in jobs if key(*job) not in results["runs"]]
+
+    running: dict[Future, tuple[str, str, int]] = {}
+    with ProcessPoolExecutor(args.parallel, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
+        while True:
+            for job in pending():
+                if len(running) < args.parallel and job not in running.values():
+                    print(f"start {key(*job)}", flush=True)
+                    running[pool.submit(run_job, *job, args.budget_s, args.sb3_eval_every_s)] = job
+            if not running:
+                break
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                job = running.pop(future)
+                results["runs"][key(*job)] = future.result()
+                rows = learner_rows(results, args.seeds)
+                results["rows"], results["speedups"] = rows, speedups(rows, args.budget_s)
+                write_json(args.out, results)
+    print(format_table(results["rows"], args.budget_s))
+    print(json.dumps(results["speedups"], indent=1))
 
 
 if __name__ == "__main__":

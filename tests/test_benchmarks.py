@@ -50,19 +50,27 @@ def test_bench_scaling_quick_writes_rows_and_fits(tmp_path):
 
 
 @pytest.mark.slow
-def test_bench_quality_quick_runs_against_sb3(tmp_path):
+def test_bench_quality_quick_runs_the_grid_then_the_chosen_point_against_sb3(tmp_path):
     pytest.importorskip("stable_baselines3", reason="an optional benchmark dependency (pip install -e '.[bench]')")
     out = tmp_path / "quality.json"
-    result = run_script("bench_quality.py", "--quick", "--learners", "sb3_sac", "sac", "--out", str(out))
+    args = ["-m", "experiments.bench_quality", "--quick", "--learners", "ppo", "sb3_sac", "--out", str(out)]
+    result = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=400)
     assert result.returncode == 0, result.stderr[-2000:]
     record = json.loads(out.read_text())
-    assert set(record["runs"]) == {"sb3_sac/0", "sac/0"}
-    assert (
-        record["thresholds"]["0"]["random"]
-        < record["thresholds"]["0"]["threshold"]
-        < record["thresholds"]["0"]["greedy"]
-    )
-    assert list(record["floor"]["floor_ms"]) == ["(62, 3, 128, 256)"]  # timed at our SAC's own shapes
+    rows = {row["learner"]: row for row in record["rows"]}
+    for learner in ("ppo", "sb3_sac"):
+        # Both grid points on seed 0, then seed 1 of the point with the better plateau.
+        assert {f"{learner}/paper/0", f"{learner}/rich/0"} <= set(record["runs"])
+        plateaus = rows[learner]["grid_plateaus"]
+        assert rows[learner]["point"] == max(plateaus, key=plateaus.get)
+        assert f"{learner}/{rows[learner]['point']}/1" in record["runs"]
+        assert rows[learner]["seeds"] == [0, 1]
+    for run in record["runs"].values():
+        # Every run is held to the same references on its own episodes, and has a curve to judge.
+        assert run["references"]["tour"] > run["references"]["random"] and run["curve"]
+    # A second start finds every run done and trains nothing.
+    again = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "start " not in again.stdout
 
 
 @pytest.mark.parametrize("compiled", [False, True])

@@ -8,6 +8,7 @@ Network input/output shapes never live here: they come from the env specs.
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar, overload
@@ -114,7 +115,7 @@ class ReplayConfig:
 class LoggerConfig:
     """Where metrics go besides the run folder's ``metrics.jsonl`` (always written)."""
 
-    backend: str = "wandb"  # "wandb" | "csv" | "none"
+    backend: str = "wandb"  # "wandb" | "tensorboard" (pip install -e ".[tensorboard]") | "csv" | "none"
     mode: str = "offline"  # wandb mode: "offline" (no account or network) | "online" | "disabled"
     project: str = "uavbls"
     entity: str | None = None
@@ -124,7 +125,16 @@ class LoggerConfig:
 
     def __post_init__(self) -> None:
         require(
-            self.backend in ("wandb", "csv", "none"), "logger.backend", self.backend, "must be 'wandb', 'csv' or 'none'"
+            self.backend in ("wandb", "tensorboard", "csv", "none"),
+            "logger.backend",
+            self.backend,
+            "must be 'wandb', 'tensorboard', 'csv' or 'none'",
+        )
+        require(
+            self.backend != "tensorboard" or importlib.util.find_spec("tensorboard") is not None,
+            "logger.backend",
+            self.backend,
+            'needs the tensorboard package: pip install -e ".[tensorboard]"',
         )
         require(
             self.mode in ("offline", "online", "disabled"),

@@ -1,4 +1,4 @@
-"""Metric logging: the run folder's ``metrics.jsonl`` always, plus wandb or CSV.
+"""Metric logging: the run folder's ``metrics.jsonl`` always, plus wandb, TensorBoard or CSV.
 
 A failing backend never stops training: it warns once and the local log carries on.
 """
@@ -34,6 +34,7 @@ class RunLogger:
         self._jsonl = open(run_dir / "metrics.jsonl", "a", buffering=1)  # line-buffered: a crash loses nothing logged
         self._csv_file = None
         self._wandb_run = None
+        self._tensorboard = None
         self.run_id = run_id
         if cfg.backend == "csv":
             path = run_dir / "metrics.csv"
@@ -42,6 +43,11 @@ class RunLogger:
             self._csv = csv.writer(self._csv_file)
             if new:
                 self._csv.writerow(["step", "metric", "value"])
+        elif cfg.backend == "tensorboard":
+            from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+            # Events under <run_dir>/tensorboard/<name>: `tensorboard --logdir <sweep or run dir>`.
+            self._tensorboard = TensorboardLogger(exp_name=name, log_dir=str(run_dir / "tensorboard"))
         elif cfg.backend == "wandb" and cfg.mode != "disabled":
             self._wandb_run = self._init_wandb(cfg, config=config, group=group, name=name, run_id=run_id)
 
@@ -80,6 +86,9 @@ class RunLogger:
         )
         if self._csv_file is not None:
             self._csv.writerows([step, key, value] for key, value in clean.items())
+        if self._tensorboard is not None:
+            for key, value in clean.items():
+                self._tensorboard.log_scalar(key, value, step=step)
         if self._wandb_run is not None:
             try:
                 self._wandb_run.log(clean, step=step)
@@ -92,6 +101,11 @@ class RunLogger:
                 self._wandb_run = None
 
     def log_image(self, key: str, path: Path, step: int) -> None:
+        if self._tensorboard is not None:
+            import matplotlib.image
+
+            pixels = matplotlib.image.imread(path)[..., :3]  # RGBA PNG in [0, 1] → RGB
+            self._tensorboard.experiment.add_image(key, pixels, global_step=step, dataformats="HWC")
         if self._wandb_run is None:
             return
         import wandb
@@ -105,6 +119,8 @@ class RunLogger:
         self._jsonl.close()
         if self._csv_file is not None:
             self._csv_file.close()
+        if self._tensorboard is not None:
+            self._tensorboard.experiment.close()
         if self._wandb_run is not None:
             self._wandb_run.finish()
 

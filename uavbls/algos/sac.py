@@ -39,13 +39,18 @@ class SacConfig(OffPolicyConfig):
             self.loss_function,
             "must be 'l2' or 'smooth_l1'",
         )
-        if self.target_entropy != "auto":
-            try:
-                float(self.target_entropy)
-            except ValueError:
-                raise ValueError(
-                    f"algo.target_entropy={self.target_entropy!r} is invalid: must be 'auto' or a number"
-                ) from None
+        self.parsed_target_entropy()  # refuses a value that is neither "auto" nor a number
+
+    def parsed_target_entropy(self) -> float | str:
+        """``"auto"`` (TorchRL's −dim(A)) or the number ``target_entropy`` spells."""
+        if self.target_entropy == "auto":
+            return "auto"
+        try:
+            return float(self.target_entropy)
+        except ValueError:
+            raise ValueError(
+                f"algo.target_entropy={self.target_entropy!r} is invalid: must be 'auto' or a number"
+            ) from None
 
 
 class Sac(OffPolicyAlgorithm):
@@ -64,17 +69,23 @@ class Sac(OffPolicyAlgorithm):
     def make_critic(self):
         return make_q_network(self.layout, self.action_spec, self.config.model, self.actor_kind)
 
+    def temperature_kwargs(self) -> dict:
+        """The entropy-temperature arguments SACLoss and TQCLoss share."""
+        algo = self.algo
+        return {
+            "alpha_init": algo.alpha_init,
+            "target_entropy": algo.parsed_target_entropy(),
+            "action_spec": self.action_spec,
+        }
+
     def make_loss(self, critic) -> SACLoss:
         algo = self.algo
-        target = "auto" if algo.target_entropy == "auto" else float(algo.target_entropy)
         return SACLoss(
             self.actor,
             critic,
             num_qvalue_nets=algo.num_qvalue_nets,
             loss_function=algo.loss_function,
-            alpha_init=algo.alpha_init,
-            target_entropy=target,
-            action_spec=self.action_spec,
+            **self.temperature_kwargs(),
         )
 
     def make_optimizers(self) -> dict[str, torch.optim.Optimizer]:

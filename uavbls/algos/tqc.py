@@ -48,13 +48,10 @@ class Tqc(Sac):
 
     def make_loss(self, critic) -> TQCLoss:
         algo = self.algo
-        target = "auto" if algo.target_entropy == "auto" else float(algo.target_entropy)
         return TQCLoss(
             self.actor,
             critic,
             num_qvalue_nets=algo.num_qvalue_nets,
             top_quantiles_to_drop_per_net=algo.top_quantiles_to_drop_per_net,
-            alpha_init=algo.alpha_init,
-            target_entropy=target,
-            action_spec=self.action_spec,
+            **self.temperature_kwargs(),
         )

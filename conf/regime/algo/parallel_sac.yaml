@@ -2,7 +2,8 @@
 # sac, massively parallel (docs/algorithms.md, "Training regimes"): 256 envs, 1024 frames per batch
 # (4 slots per env), batches of 1024 sampled 8 times per collected batch (each transition is
 # sampled ≈ 8 times, as FastSAC and Parallel Q-Learning do), 3-step returns, a 10-batch random
-# warm-up. Provisional: measured unstable for SAC on the 2-core CPU (docs/algorithms.md).
+# warm-up, and LayerNorm critics (as FastSAC/FastTD3): without them SAC rose to +192 and fell back to
+# +41 within 240 s; with them it ended at +153 and SAC-PP at +179 against +154 (docs/algorithms.md).
 train:
   n_envs: 256
   total_frames: 1_048_576  # about 4 minutes on 2 CPU cores
@@ -15,3 +16,5 @@ algo:
   init_random_frames: 10_240
   n_step: 3
   alpha_init: 0.01  # FastSAC starts at 0.001; SAC's 1.0 swamps rewards of order 1 per slot for thousands of updates
+model:
+  critic_norm: layer

@@ -16,3 +16,5 @@ algo:
   init_random_frames: 10_240
   n_step: 3
   alpha_init: 0.01  # FastSAC starts at 0.001; SAC's 1.0 swamps rewards of order 1 per slot for thousands of updates
+model:
+  critic_norm: layer

@@ -2,7 +2,8 @@
 # td3, massively parallel (docs/algorithms.md, "Training regimes"): 256 envs, 1024 frames per batch
 # (4 slots per env), batches of 1024 sampled 8 times per collected batch (each transition is
 # sampled ≈ 8 times, as FastSAC and Parallel Q-Learning do), 3-step returns, a 10-batch random
-# warm-up. Provisional: measured unstable for SAC on the 2-core CPU (docs/algorithms.md).
+# warm-up, and LayerNorm critics (as FastSAC/FastTD3): without them SAC rose to +192 and fell back to
+# +41 within 240 s; with them it ended at +153 and SAC-PP at +179 against +154 (docs/algorithms.md).
 train:
   n_envs: 256
   total_frames: 1_048_576  # about 3 minutes on 2 CPU cores
@@ -14,3 +15,5 @@ algo:
   utd_ratio: 0.0078125  # 8 updates per 1024 frames
   init_random_frames: 10_240
   n_step: 3
+model:
+  critic_norm: layer

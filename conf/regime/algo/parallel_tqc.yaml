@@ -2,11 +2,12 @@
 # tqc, massively parallel (docs/algorithms.md, "Training regimes"): 256 envs, 1024 frames per batch
 # (4 slots per env), batches of 1024 sampled 8 times per collected batch (each transition is
 # sampled ≈ 8 times, as FastSAC and Parallel Q-Learning do), 3-step returns, a 10-batch random
-# warm-up. Provisional: measured unstable for SAC on the 2-core CPU (docs/algorithms.md).
+# warm-up, and LayerNorm critics (as FastSAC/FastTD3): without them SAC rose to +192 and fell back to
+# +41 within 240 s; with them it ended at +153 and SAC-PP at +179 against +154 (docs/algorithms.md).
 train:
   n_envs: 256
   total_frames: 102_400  # about 11 minutes on 2 CPU cores: TorchRL's TQCLoss costs ≈ 0.8 s per update of 1024
-  eval_every_frames: 51_200
+  eval_every_frames: 10_240  # ≈ 1 minute: its updates are slow
   checkpoint_every_frames: 262_144
 algo:
   frames_per_batch: 1024
@@ -15,3 +16,5 @@ algo:
   init_random_frames: 10_240
   n_step: 3
   alpha_init: 0.01  # FastSAC starts at 0.001; SAC's 1.0 swamps rewards of order 1 per slot for thousands of updates
+model:
+  critic_norm: layer

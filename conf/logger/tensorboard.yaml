@@ -1,0 +1,6 @@
+# metrics.jsonl is always written; this adds TensorBoard event files under <run_dir>/tensorboard (pip install -e ".[tensorboard]") (uavbls/config.py: LoggerConfig).
+defaults:
+  - logger_schema
+  - _self_
+
+backend: tensorboard
