@@ -13,8 +13,8 @@ warm-up. Memory:
 
 Usage::
 
-    python experiments/bench_attention.py --quick
-    python experiments/bench_attention.py --device cuda --batch 4
+    python -m experiments.bench_attention --quick
+    python -m experiments.bench_attention --device cuda --batch 4
 """
 
 from __future__ import annotations
@@ -72,7 +72,6 @@ def _analytic_bytes(kernel: str, batch: int, heads: int, seq: int, head_dim: int
 def run_worker(cfg: dict[str, Any]) -> dict[str, Any]:
     import torch
 
-    sys.path.insert(0, str(REPO_ROOT))
     from uavbls.models.performer import MultiHeadAttention
 
     torch.set_num_threads(cfg["threads"])
@@ -143,7 +142,6 @@ def probe_sdpa_backend(device: str) -> list[str]:
     import torch
     from torch.profiler import ProfilerActivity, profile
 
-    sys.path.insert(0, str(REPO_ROOT))
     from uavbls.models.performer import MultiHeadAttention
 
     mha = MultiHeadAttention(64, 4, kernel="softmax").to(device)

@@ -11,8 +11,8 @@ disturbed by other processes); the JSON keeps the medians too. Episodes are not 
 
 Usage (from the repository root)::
 
-    python experiments/bench_env.py --batch-sizes 1 64 1024 4096 --steps 200
-    python experiments/bench_env.py --quick
+    python -m experiments.bench_env --batch-sizes 1 64 1024 4096 --steps 200
+    python -m experiments.bench_env --quick
 """
 
 from __future__ import annotations

@@ -21,8 +21,8 @@ it gives the CPU row to compare a GPU run against when run on the same machine.
 
 Usage (from the repository root)::
 
-    python experiments/bench_gpu.py --out experiments/results/bench_gpu.json
-    python experiments/bench_gpu.py --device cpu --quick --out /tmp/bench_gpu.json
+    python -m experiments.bench_gpu --out experiments/results/bench_gpu.json
+    python -m experiments.bench_gpu --device cpu --quick --out /tmp/bench_gpu.json
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from bench_env import bench_batched
-from profile_update import one_update
 
+from experiments.bench_env import bench_batched
+from experiments.profile_update import one_update
 from uavbls.benchmarking import agent_with_filled_buffer, compose_config, machine_info, write_json
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
 
@@ -74,7 +74,7 @@ def parse_args() -> argparse.Namespace:
     if args.device == "cuda" and not torch.cuda.is_available():
         parser.exit(
             2,
-            "experiments/bench_gpu.py --device cuda: no CUDA device is visible here (torch.cuda.is_available() "
+            "python -m experiments.bench_gpu --device cuda: no CUDA device is visible here (torch.cuda.is_available() "
             "is False). Run it on a GPU machine, or with --device cpu to run the same code on the CPU.\n",
         )
     if args.device == "cpu" and "compiled + CUDA graphs" in args.variants:

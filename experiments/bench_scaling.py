@@ -17,8 +17,8 @@ One torch thread throughout (``--threads``), as our training runs use by default
 
 Usage (from the repository root)::
 
-    python experiments/bench_scaling.py --out experiments/results/bench_scaling.json
-    python experiments/bench_scaling.py --quick
+    python -m experiments.bench_scaling --out experiments/results/bench_scaling.json
+    python -m experiments.bench_scaling --quick
 """
 
 from __future__ import annotations

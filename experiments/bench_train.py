@@ -23,8 +23,8 @@ against a 1-thread fp32 matmul peak (1024² and 256²) measured in the same run.
 
 Usage (from the repository root; needs ``pip install -e ".[bench]"`` for SB3)::
 
-    python experiments/bench_train.py --out experiments/results/bench_train.json
-    python experiments/bench_train.py --quick
+    python -m experiments.bench_train --out experiments/results/bench_train.json
+    python -m experiments.bench_train --quick
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ try:
     from stable_baselines3.common.callbacks import BaseCallback
 except ImportError:  # an optional benchmark dependency
     sys.exit(
-        "experiments/bench_train.py needs Stable-Baselines3, an optional benchmark dependency: "
+        "python -m experiments.bench_train needs Stable-Baselines3, an optional benchmark dependency: "
         'pip install -e ".[bench]"  (or: pip install "stable-baselines3>=2.3")'
     )
 

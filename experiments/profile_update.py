@@ -21,8 +21,8 @@ interleaved rounds (median of ``--rounds``):
 
 Usage (from the repository root)::
 
-    python experiments/profile_update.py --out experiments/results/profile_update.json
-    python experiments/profile_update.py --profile
+    python -m experiments.profile_update --out experiments/results/profile_update.json
+    python -m experiments.profile_update --profile
 """
 
 from __future__ import annotations

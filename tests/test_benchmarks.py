@@ -17,8 +17,9 @@ from experiments.profile_update import plain_torch_sac_update
 
 
 def run_script(script: str, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``python -m experiments.<script>`` from the repository root, as the docs run them."""
     return subprocess.run(
-        [sys.executable, f"experiments/{script}", *args],
+        [sys.executable, "-m", f"experiments.{script.removesuffix('.py')}", *args],
         cwd=REPO,
         capture_output=True,
         text=True,
