@@ -95,7 +95,7 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
     from uavbls.builders import make_env, resolve_choices
     from uavbls.config import to_config
     from uavbls.envs.gym import ENV_ID
-    from uavbls.evaluation import evaluate, reference_summaries
+    from uavbls.scoring import evaluate, reference_summaries
 
     torch.set_num_threads(1)
     # Our config with an MLP actor gives the env config and the evaluation episodes SB3 is held to.

@@ -43,9 +43,9 @@ from uavbls.builders import load_run_config
 from uavbls.checkpoint import has_checkpoint
 from uavbls.config import to_config
 from uavbls.envs import UavBlsEnv
-from uavbls.evaluation import evaluate
 from uavbls.loggers import read_metrics
 from uavbls.plots import plot_trajectory
+from uavbls.scoring import evaluate
 from uavbls.stats import (
     Interval,
     bootstrap_ci,

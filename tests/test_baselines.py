@@ -23,7 +23,7 @@ from uavbls.baselines import (
 )
 from uavbls.envs import EnvConfig, UavBlsEnv
 from uavbls.envs.config import TrafficConfig, UavConfig
-from uavbls.evaluation import evaluate, rollout
+from uavbls.scoring import evaluate, rollout
 
 torch.set_num_threads(1)
 
@@ -204,7 +204,7 @@ def test_planned_baselines_collect_more_data_than_random_on_the_default_scenario
 
 
 def test_reference_summaries_are_seeded_and_name_the_policies():
-    from uavbls.evaluation import reference_summaries
+    from uavbls.scoring import reference_summaries
 
     env = UavBlsEnv(EnvConfig(), batch_size=4, seed=0)
     first = reference_summaries(env, seed=11)

@@ -115,7 +115,7 @@ def test_the_parallel_regime_learns_beyond_random_and_hovering(tmp_path, algo):
     from uavbls.builders import load_run_config
     from uavbls.config import to_config
     from uavbls.envs import UavBlsEnv
-    from uavbls.evaluation import evaluate
+    from uavbls.scoring import evaluate
 
     run_dir = tmp_path / "learn"
     result = run_cli(

@@ -17,7 +17,7 @@ reports as a metric), which is privileged information beyond the paper's observa
 default ``target="nearest"`` uses only the flags.
 
     policy = make_baseline("tour", env)
-    summary, per_episode, trajectory = uavbls.evaluation.evaluate(env, policy, seed=7)
+    summary, per_episode, trajectory = uavbls.scoring.evaluate(env, policy, seed=7)
 """
 
 from __future__ import annotations

@@ -50,10 +50,10 @@ from uavbls.checkpoint import (
 )
 from uavbls.config import to_config
 from uavbls.envs import unwrap
-from uavbls.evaluation import evaluate, format_summary, reference_summaries, run_summary
 from uavbls.loggers import RunLogger, read_metrics, truncate_metrics
 from uavbls.plots import plot_training_curve, plot_trajectory
 from uavbls.schemas import register_configs
+from uavbls.scoring import evaluate, format_summary, reference_summaries, run_summary
 from uavbls.validation import ConfigError, first_line
 
 register_configs()

@@ -1,4 +1,6 @@
-"""Deterministic evaluation: one batched rollout of ``episodes`` full episodes on fixed seeds.
+"""Scoring a policy (the library; the CLI that re-evaluates a run folder is ``uavbls.evaluate``):
+deterministic evaluation as one batched rollout of ``episodes`` full episodes on fixed seeds, the
+reference policies on the same episodes, and the run summary both CLIs write.
 
 The metric names here are the ones logged (``eval/...``), written to ``eval_summary.json`` and
 plotted; all are per-episode totals in SI units unless the name says otherwise.
