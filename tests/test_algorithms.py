@@ -52,6 +52,20 @@ def test_algorithm_learns_with_finite_losses_and_changes_its_policy(compose_conf
     assert changed, "the actor's parameters did not move"
 
 
+def test_ppo_learn_is_epochs_of_its_public_gradient_step(compose_config):
+    """PPO's update seam: ``learn`` on a rollout makes epochs × minibatches ``gradient_step`` calls."""
+    config, _, env, agent = build(compose_config, "ppo")
+    calls = []
+    step = agent.gradient_step
+    agent.gradient_step = lambda minibatch: calls.append(minibatch.numel()) or step(minibatch)
+    (batch, losses), *_ = collect(config, env, agent, batches=1)
+    algo = config.algo
+    per_epoch = -(-algo.frames_per_batch // algo.minibatch_size)
+    assert len(calls) == algo.epochs * per_epoch == agent.updates
+    assert sum(calls) == algo.epochs * batch.numel()
+    assert {"loss_objective", "loss_critic"} <= set(losses)
+
+
 def test_sac_pp_uses_prioritized_replay_with_importance_weights(compose_config):
     config, choices, env, agent = build(compose_config, "sac_pp")
     assert isinstance(agent, OffPolicyAlgorithm)

@@ -55,6 +55,10 @@ class PpoConfig(AlgoConfig):
         require(self.critic_coef >= 0, "algo.critic_coef", self.critic_coef, "must be >= 0")
 
 
+# What each minibatch update reports (the loss terms TorchRL's ClipPPOLoss returns, when present).
+LOGGED_LOSSES = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction")
+
+
 class Ppo(Algorithm):
     name = "ppo"
     config_class = PpoConfig
@@ -85,7 +89,19 @@ class Ppo(Algorithm):
     def modules(self) -> dict[str, Any]:
         return {"loss_module": self.loss_module, "optimizer": self.optimizer}
 
+    def gradient_step(self, minibatch: TensorDictBase) -> dict[str, torch.Tensor]:
+        """One clipped-surrogate update on ``minibatch`` (its advantages already computed): the
+        counterpart of the off-policy ``gradient_step``."""
+        losses = self.compute_losses(minibatch)
+        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self._clip_and_step([self.optimizer])
+        self._after_update()
+        return {key: losses[key].detach().float().mean() for key in LOGGED_LOSSES if key in losses.keys()}
+
     def learn(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        """Advantages of the rollout ``batch``, then ``epochs`` passes of minibatch updates."""
         algo = self.algo
         self.frames += batch.numel()
         with torch.no_grad():
@@ -98,14 +114,7 @@ class Ppo(Algorithm):
         n_steps = 0
         for _ in range(algo.epochs):
             for index in torch.randperm(flat.numel(), device=flat.device).split(algo.minibatch_size):
-                losses = self.compute_losses(flat[index])
-                total = sum(value for key, value in losses.items() if key.startswith("loss_"))
-                self.optimizer.zero_grad(set_to_none=True)
-                total.backward()
-                self._clip_and_step([self.optimizer])
-                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction"):
-                    if key in losses.keys():
-                        totals[key] = totals.get(key, 0.0) + losses[key].detach().float().mean()
+                for key, value in self.gradient_step(flat[index]).items():
+                    totals[key] = totals.get(key, 0.0) + value
                 n_steps += 1
-                self._after_update()
         return {key: value / n_steps for key, value in totals.items()}
