@@ -159,7 +159,7 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
         "total_s": time.perf_counter() - start,
         "final": final,
         "curve": curve,
-        "references": {k: v[OBJECTIVE] for k, v in references.items() if isinstance(v, dict)},
+        "references": {k: v[OBJECTIVE] for k, v in references.items()},
         "sb3": {"class": type(model).__name__, "n_envs": model.n_envs, "defaults": True},
     }
     for label in ("greedy_full", "tour"):

@@ -84,7 +84,7 @@ def run_trial(name: str, overrides: list[str], seed: int, budget_s: float) -> di
         "total_s": total_s,
         "final": result["metrics"],
         "curve": curve.points,
-        "references": {k: v[OBJECTIVE] for k, v in references.items() if isinstance(v, dict)},
+        "references": {k: v[OBJECTIVE] for k, v in references.items()},
     }
     for label in ("greedy_full", "tour"):
         if label in record["references"]:

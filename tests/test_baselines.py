@@ -181,10 +181,22 @@ def test_tour_visits_every_sensor():
     assert (trajectory["next", "collected_bits"].sum(1) > 0).all(), "some sensor was never served"
 
 
-def test_tour_refuses_a_resampled_layout():
-    env = UavBlsEnv(EnvConfig(n_sensors=3, layout="resample"), batch_size=1)
-    with pytest.raises(ValueError, match="resample"):
-        make_baseline("tour", env)
+def test_tour_plans_each_rows_own_map_on_resampled_layouts():
+    """On env.layout=resample every row plans a tour of the map it observes, and visits all of it."""
+    config = EnvConfig(n_sensors=6, layout="resample", horizon_slots=300)
+    env = UavBlsEnv(config, batch_size=3, seed=0)
+    policy = make_baseline("tour", env)
+    trajectory = rollout(env, policy, seed=5)
+    maps = trajectory["observation"][:, 0, env.layout.sensors].unflatten(-1, (6, 2)) * policy.area_m
+    assert not torch.allclose(maps[0], maps[1]), "the rows should hold different maps"
+    start = env.start_m.double().numpy()
+    for row in range(3):
+        # The row's tour is the planner's tour of its own map, computed here from the positions.
+        expected = plan_tour(maps[row].double().numpy(), start)
+        assert trajectory[row, 0]["baseline", "tour_order"].tolist() == expected
+    path = positions(env, trajectory)
+    closest = torch.cdist(path, maps).min(dim=1).values
+    assert (closest <= horizontal_coverage_m(config)).all(), closest
 
 
 def test_random_policy_is_reproducible_from_its_seed():
@@ -218,4 +230,4 @@ def test_reference_summaries_are_seeded_and_name_the_policies():
         > first["random"]["eval/episode_reward"]
     )
     resampled = reference_summaries(UavBlsEnv(EnvConfig(layout="resample"), batch_size=2, seed=0), seed=11)
-    assert isinstance(resampled["tour"], str) and "not available" in resampled["tour"]
+    assert resampled["tour"]["eval/episode_reward"] > resampled["random"]["eval/episode_reward"]

@@ -312,55 +312,75 @@ def tour_length_m(points_m: np.ndarray, order: list[int]) -> float:
 class TourPolicy(BaselinePolicy):
     """Visits every sensor in a planned closed tour (nearest neighbour from the start, then 2-opt), cycling.
 
-    It hovers over each sensor until its flag f_i turns 1 (queue empty) or ``max_dwell_slots``
-    pass, then moves on at the min-power speed. ``max_dwell_slots=None`` derives the dwell from
-    the plan so that one lap (lead-in, travel and a full dwell at every sensor) fits in the
-    episode: ⌊(T − travel slots) / N⌋, at least 1. The tour is planned on the env's fixed sensor
-    layout, so ``env.layout="resample"`` is refused. Progress lives under ``baseline/tour_stop``
-    (position in the tour) and ``baseline/dwell_slots``. ``power="full"`` (the default) radiates
-    P_max^U; ``power="cover"`` uses :class:`GreedyPolicy`'s rule over the sensors with data.
+    Each row plans its own tour at its episode's first step, on the sensor positions and UAV start
+    it observes, so the Tour re-plans for every map of ``env.layout="resample"`` (a fixed layout
+    plans once: plans are cached by map). It hovers over each sensor until its flag f_i turns 1
+    (queue empty) or the dwell limit passes, then moves on at the min-power speed.
+    ``max_dwell_slots=None`` derives the limit from each plan so that one lap (lead-in, travel and
+    a full dwell at every sensor) fits in the episode: ⌊(T − travel slots) / N⌋, at least 1.
+    Progress lives under ``baseline/`` (the row's tour, its dwell limit, the position in the tour
+    and the slots dwelt). ``power="full"`` (the default) radiates P_max^U; ``power="cover"`` uses
+    :class:`GreedyPolicy`'s rule over the sensors with data.
     """
 
+    order_key, dwell_limit_key = ("baseline", "tour_order"), ("baseline", "tour_dwell_limit")
     stop_key, dwell_key = ("baseline", "tour_stop"), ("baseline", "dwell_slots")
-    out_keys = ["action", ("baseline", "tour_stop"), ("baseline", "dwell_slots")]  # noqa: RUF012
+    out_keys = ["action", order_key, dwell_limit_key, stop_key, dwell_key]  # noqa: RUF012
 
     def __init__(self, env, max_dwell_slots: int | None = None, power: str = "full"):
         super().__init__(env)
-        base = unwrap(env)
-        if self.config.layout == "resample" and self.config.sensor_positions_m is None:
-            raise ValueError(
-                "TourPolicy plans on a fixed sensor layout; env.layout='resample' draws a new one every episode"
-            )
         if power not in ("cover", "full"):
             raise ValueError(f"power={power!r} is invalid: must be 'cover' or 'full'")
-        points = base.sensor_layout_m.cpu().double().numpy()
-        start = self.start_m.cpu().double().numpy()
-        self.order = plan_tour(points, start)
-        self.length_m = tour_length_m(points, self.order)
-        if max_dwell_slots is None:
-            lead_in_m = float(np.linalg.norm(points[self.order[0]] - start))
-            travel_slots = math.ceil((lead_in_m + self.length_m) / (self.speed_m_s * self.slot_s))
-            max_dwell_slots = max(1, (self.config.horizon_slots - travel_slots) // self.n_sensors)
-        if max_dwell_slots < 1:
+        if max_dwell_slots is not None and max_dwell_slots < 1:
             raise ValueError(f"max_dwell_slots={max_dwell_slots!r} is invalid: must be an integer >= 1")
-        self.tour = torch.tensor(self.order, dtype=torch.long, device=self.device)
         self.max_dwell_slots, self.power = max_dwell_slots, power
+        self._plans: dict[bytes, tuple[list[int], int]] = {}
+
+    def plan(self, sensors_m: np.ndarray, start_m: np.ndarray) -> tuple[list[int], int]:
+        """(tour order, dwell limit in slots) for one map (N, 2) and UAV start (2,), both [m]."""
+        key = sensors_m.tobytes() + start_m.tobytes()
+        if key not in self._plans:
+            order = plan_tour(sensors_m, start_m)
+            dwell = self.max_dwell_slots
+            if dwell is None:
+                lead_in_m = float(np.linalg.norm(sensors_m[order[0]] - start_m))
+                travel_m = lead_in_m + tour_length_m(sensors_m, order)
+                travel_slots = math.ceil(travel_m / (self.speed_m_s * self.slot_s))
+                dwell = max(1, (self.config.horizon_slots - travel_slots) // self.n_sensors)
+            self._plans[key] = (order, dwell)
+        return self._plans[key]
+
+    def plan_rows(self, td: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Each row's (tour order (B, N), dwell limit (B,)) from what it observes now."""
+        batch = td.batch_size
+        sensors = self.sensor_xy_m(td).reshape(-1, self.n_sensors, 2).double().cpu().numpy()
+        starts = self.uav_xy_m(td).reshape(-1, 2).double().cpu().numpy()
+        plans = [self.plan(points, start) for points, start in zip(sensors, starts)]
+        order = torch.tensor([p[0] for p in plans], dtype=torch.long, device=self.device)
+        limit = torch.tensor([p[1] for p in plans], dtype=torch.long, device=self.device)
+        return order.reshape(*batch, self.n_sensors), limit.reshape(batch)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         batch = td.batch_size
-        stop = td.get(self.stop_key, None)
-        dwell = td.get(self.dwell_key, None)
-        if stop is None or dwell is None:
+        order, limit = td.get(self.order_key, None), td.get(self.dwell_limit_key, None)
+        stop, dwell = td.get(self.stop_key, None), td.get(self.dwell_key, None)
+        if order is None or limit is None or stop is None or dwell is None:  # an episode's first step
+            order, limit = self.plan_rows(td)
             stop = torch.zeros(batch, dtype=torch.long, device=self.device)
             dwell = torch.zeros(batch, dtype=torch.long, device=self.device)
         uav, sensors, flags = self.uav_xy_m(td), self.sensor_xy_m(td), self.flags(td)
-        rows = torch.arange(batch.numel(), device=self.device).reshape(batch)
-        sensor = self.tour[stop]
-        arrived = torch.linalg.vector_norm(sensors[rows, sensor] - uav, dim=-1) < 0.5
-        leave = arrived & (flags[rows, sensor] | (dwell + 1 >= self.max_dwell_slots))
+        here = order.gather(-1, stop.unsqueeze(-1))  # (B, 1) the sensor the row is heading to
+        target = sensors.gather(-2, here.unsqueeze(-1).expand(*batch, 1, 2)).squeeze(-2)
+        arrived = torch.linalg.vector_norm(target - uav, dim=-1) < 0.5
+        done_here = flags.gather(-1, here).squeeze(-1)
+        leave = arrived & (done_here | (dwell + 1 >= limit))
         dwell = torch.where(arrived & ~leave, dwell + 1, torch.zeros_like(dwell))
-        stop = torch.where(leave, (stop + 1) % len(self.order), stop)
-        move, new_xy = self.move_toward(uav, sensors[rows, self.tour[stop]])
+        stop = torch.where(leave, (stop + 1) % self.n_sensors, stop)
+        next_sensor = order.gather(-1, stop.unsqueeze(-1))
+        target = sensors.gather(-2, next_sensor.unsqueeze(-1).expand(*batch, 1, 2)).squeeze(-2)
+        move, new_xy = self.move_toward(uav, target)
+        for key, value in ((self.order_key, order), (self.dwell_limit_key, limit)):
+            td.set(key, value)
         td.set(self.stop_key, stop)
         td.set(self.dwell_key, dwell)
         if self.power == "full":

@@ -92,20 +92,15 @@ REFERENCE_POLICIES: tuple[tuple[str, str, dict[str, Any]], ...] = (
 )
 
 
-def reference_summaries(env: EnvBase, *, seed: int) -> dict[str, dict[str, float] | str]:
-    """Each reference policy's evaluation summary on the episodes of ``seed``; a policy that cannot
-    plan on this env (the Tour on resampled layouts) gets the reason instead."""
+def reference_summaries(env: EnvBase, *, seed: int) -> dict[str, dict[str, float]]:
+    """Each reference policy's evaluation summary on the episodes of ``seed`` (on resampled
+    layouts too: the Tour plans each episode's own map)."""
     from uavbls.baselines import make_baseline
 
-    out: dict[str, dict[str, float] | str] = {}
-    for label, name, kwargs in REFERENCE_POLICIES:
-        try:
-            policy = make_baseline(name, env, **kwargs)
-        except ValueError as error:
-            out[label] = f"not available: {error}"
-            continue
-        out[label] = evaluate(env, policy, seed=seed)[0]
-    return out
+    return {
+        label: evaluate(env, make_baseline(name, env, **kwargs), seed=seed)[0]
+        for label, name, kwargs in REFERENCE_POLICIES
+    }
 
 
 def run_summary(
@@ -151,7 +146,7 @@ SUMMARY_ROWS = (
 
 def format_summary(result: dict[str, Any]) -> str:
     """The trained policy next to the references, one row per metric."""
-    references = {label: m for label, m in result["reference_policies"].items() if isinstance(m, dict)}
+    references = result["reference_policies"]
     header = f"  {'metric (per episode)':<22}{'trained':>16}" + "".join(f"{label:>14}" for label in references)
     lines = [header]
     for label, key, scale, unit in SUMMARY_ROWS:
@@ -159,5 +154,4 @@ def format_summary(result: dict[str, Any]) -> str:
         m = result["metrics"]
         row = f"  {name:<22}{m[key] * scale:>10.2f} ±{m[key + '_std'] * scale:<5.1f}"
         lines.append(row + "".join(f"{r[key] * scale:>14.2f}" for r in references.values()))
-    missing = [f"  {label}: {m}" for label, m in result["reference_policies"].items() if not isinstance(m, dict)]
-    return "\n".join(lines + missing)
+    return "\n".join(lines)
