@@ -35,6 +35,9 @@ class ModelConfig:
     # "layer": a LayerNorm after each hidden layer of the Q (or value) networks, as FastSAC's and
     # FastTD3's critics, against value overestimation when few large updates meet much new data.
     critic_norm: str = "none"  # "none" | "layer"
+    # "mlp": the flat observation (and action); "set": a DeepSets encoder over the sensor tokens,
+    # invariant to their order and independent of their number (docs/generalisation.md).
+    critic: str = "mlp"  # "mlp" | "set" (Q networks and PPO's value network alike)
     # Performer actor (Choromanski et al. 2021). "temporal": the last `history` observations are the
     # tokens (the paper's temporal-dependency motivation); "sensors": one token per sensor plus a
     # UAV token, which makes the actor independent of the number of sensors.
@@ -267,6 +270,10 @@ class EvaluateConfig:
     episodes: int = 16  # evaluated in parallel as one batch
     seed: int | None = None  # episode seed; None = training seed + 2 × eval.seed_offset (held out)
     device: str = "cpu"  # "cpu" | "cuda" | "cuda:N" | "auto"
+    # Evaluate on another scenario than the run's (zero-shot transfer): only the env.* keys given
+    # on the command line change the run's env config, e.g. env.n_sensors=40 env.layout=resample
+    # env.area.size_x_m=600. A policy tied to N is refused a different env.n_sensors.
+    env: EnvConfig = field(default_factory=EnvConfig)
 
     def __post_init__(self) -> None:
         path = Path(self.run_dir)

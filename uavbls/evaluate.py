@@ -5,6 +5,12 @@ default) with ``weights_only=True``, and evaluates the deterministic policy on h
 seeds. By default these differ from the seeds the ``best`` checkpoint was selected on, so the estimate is not
 biased by that selection. Writes ``<run_dir>/evaluation/eval_summary.json`` (the same layout as
 training's) and the trajectory plot.
+
+Zero-shot transfer: ``env.*`` overrides evaluate the policy on another scenario, e.g.
+``python -m uavbls.evaluate run_dir=... env.n_sensors=40 env.layout=resample``, writing to
+``<run_dir>/evaluation_<what changed>/``. A different number of sensors needs networks that do not
+depend on it (``model.actor=performer model.tokens=sensors model.critic=set``); any other policy is
+refused with the reason (docs/generalisation.md).
 """
 
 from __future__ import annotations
@@ -16,11 +22,13 @@ from typing import Any
 
 import hydra
 import torch
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from uavbls.builders import load_run_config, make_agent, make_env, resolve_choices, resolve_device
 from uavbls.checkpoint import CheckpointError, load_checkpoint, manifest_path
 from uavbls.config import Config, EvaluateConfig, to_config
+from uavbls.models.networks import sensor_count_dependence
 from uavbls.plots import plot_trajectory
 from uavbls.schemas import register_configs
 from uavbls.scoring import evaluate, reference_summaries, run_summary
@@ -34,15 +42,23 @@ def checkpoint_path(run_dir: Path, name: str) -> Path:
     return manifest_path(run_dir / "checkpoints", name) if name in ("best", "latest") else Path(name)
 
 
-def check_compatible(run_config: Config, checkpoint: dict[str, Any], path: Path) -> None:
-    """Refuse a checkpoint trained on another environment than the run folder describes."""
+def check_compatible(run_config: Config, actor_kind: str, checkpoint: dict[str, Any], path: Path) -> None:
+    """Refuse a checkpoint trained on another environment than the one evaluated, unless its
+    networks do not depend on what differs (a sensor-token policy at another number of sensors)."""
     trained = OmegaConf.create(checkpoint["config_yaml"])
     if trained.algo.name != run_config.algo.name:
         raise CheckpointError(
             f"{path} was trained with algo={trained.algo.name}, but the run config has algo={run_config.algo.name}"
         )
     here = OmegaConf.structured(run_config.env)
-    for key in ("n_sensors", "observation", "horizon_slots"):
+    if trained.env.n_sensors != here.n_sensors:
+        reason = sensor_count_dependence(run_config.model, actor_kind)
+        if reason is not None:
+            raise CheckpointError(
+                f"env.n_sensors={here.n_sensors} differs from env.n_sensors={trained.env.n_sensors} that {path} was "
+                f"trained with, and this policy cannot transfer: {reason}"
+            )
+    for key in ("observation", "horizon_slots"):
         if trained.env[key] != here[key]:
             raise CheckpointError(
                 f"{path} was trained with env.{key}={trained.env[key]!r} but the run config has env.{key}={here[key]!r}; "
@@ -55,14 +71,23 @@ def check_compatible(run_config: Config, checkpoint: dict[str, Any], path: Path)
             )
 
 
-def evaluate_run(args: EvaluateConfig) -> dict[str, Any]:
+def with_env_overrides(run_cfg: DictConfig, env_overrides: dict[str, Any]) -> Config:
+    """The run's config with ``env_overrides`` (``{"env.n_sensors": 40, ...}``) applied, validated again."""
+    for key, value in env_overrides.items():
+        OmegaConf.update(run_cfg, key, value, merge=True)
+    return to_config(run_cfg)
+
+
+def evaluate_run(args: EvaluateConfig, env_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Evaluate a run's checkpoint, on the run's own scenario or on ``env_overrides`` of it."""
     run_dir = Path(args.run_dir)
-    config = to_config(load_run_config(run_dir))
+    env_overrides = dict(env_overrides or {})
+    config = with_env_overrides(load_run_config(run_dir), env_overrides)
     choices = resolve_choices(config)
     device = resolve_device(args.device)
     path = checkpoint_path(run_dir, args.checkpoint)
     state = load_checkpoint(path, map_location=device)
-    check_compatible(config, state, path)
+    check_compatible(config, choices.actor, state, path)
     env = make_env(config, choices, batch_size=args.episodes, device=device, seed=config.seed)
     agent = make_agent(config, choices, env, device)
     try:
@@ -86,8 +111,14 @@ def evaluate_run(args: EvaluateConfig) -> dict[str, Any]:
         evaluation=evaluation,
         references=reference_summaries(env, seed=seed),
         checkpoint=str(path),
+        env_overrides=env_overrides,
     )
-    out_dir = run_dir / "evaluation"
+    # A transfer evaluation gets its own folder, named by what changed.
+    slug = ",".join(
+        f"{key.removeprefix('env.')}={value:g}" if isinstance(value, float) else f"{key.removeprefix('env.')}={value}"
+        for key, value in sorted(env_overrides.items())
+    )
+    out_dir = run_dir / ("evaluation" if not slug else f"evaluation_{slug}")
     out_dir.mkdir(exist_ok=True)
     (out_dir / "eval_summary.json").write_text(json.dumps(result, indent=1))
     plot_trajectory(trajectory, out_dir / "trajectory.png", title=f"{config.algo.name}: held-out episode (seed {seed})")
@@ -108,8 +139,12 @@ def evaluate_run(args: EvaluateConfig) -> dict[str, Any]:
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_grad_enabled(False)
+    # Only the env.* keys typed on the command line change the run's scenario (cfg.env holds the
+    # schema's defaults for the rest, which must not replace what the run was trained with).
+    typed = [override.split("=", 1)[0].lstrip("+~") for override in HydraConfig.get().overrides.task]
+    env_overrides = {key: OmegaConf.select(cfg, key) for key in typed if key.startswith("env.")}
     try:
-        evaluate_run(to_config(cfg, EvaluateConfig))
+        evaluate_run(to_config(cfg, EvaluateConfig), env_overrides)
     except (ConfigError, CheckpointError) as error:
         print(f"Cannot evaluate: {error}", file=sys.stderr)
         sys.exit(2)

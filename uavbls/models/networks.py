@@ -51,11 +51,12 @@ class SensorTokens(nn.Module):
                 observation[..., lay.energy_shares].unsqueeze(-1),
             ]
         sensor_tokens = torch.cat([*per_sensor, torch.zeros_like(per_sensor[1])], dim=-1)
-        uav_token = torch.zeros(*uav.shape[:-1], 1, self.token_dim, dtype=observation.dtype, device=observation.device)
-        uav_token[..., 0, :2] = uav
-        if lay.rich:
-            uav_token[..., 0, 2] = observation[..., lay.time_left].squeeze(-1)
-        uav_token[..., 0, -1] = 1.0
+        # [x, y, time left (rich) or 0, zeros, "is UAV" = 1], built out of place so vmap (TorchRL's
+        # critic ensembles) can batch it.
+        zero = torch.zeros_like(uav[..., :1])
+        third = observation[..., lay.time_left] if lay.rich else zero
+        padding = zero.expand(*zero.shape[:-1], self.token_dim - 4)
+        uav_token = torch.cat([uav, third, padding, torch.ones_like(zero)], dim=-1).unsqueeze(-2)
         return torch.cat([sensor_tokens, uav_token], dim=-2)
 
 
@@ -71,9 +72,25 @@ class TemporalTokens(nn.Module):
         return observation.unflatten(-1, (self.history, self.token_dim))
 
 
+def global_features(layout: ObservationLayout, frame: Tensor) -> Tensor:
+    """What one frame says beyond its sensors, the same width for any N: the UAV position, and the
+    time left when rich."""
+    parts = [frame[..., layout.uav]] + ([frame[..., layout.time_left]] if layout.rich else [])
+    return torch.cat(parts, dim=-1)
+
+
+def global_width(layout: ObservationLayout) -> int:
+    return 2 + (1 if layout.rich else 0)
+
+
 class PerformerBackbone(nn.Module):
-    """Tokens → Performer encoder (mean-pooled), concatenated with the current observation, so the
-    attention features add to what an MLP actor sees rather than replace it."""
+    """Tokens → Performer encoder (mean-pooled), with what the attention cannot pool away.
+
+    ``tokens="temporal"``: concatenated with the current observation, so the attention features
+    add to what an MLP actor sees. ``tokens="sensors"``: concatenated with the UAV token's own
+    output and the global features only, so no parameter depends on the number of sensors and a
+    policy trained at one N runs at any other (docs/generalisation.md).
+    """
 
     def __init__(self, layout: ObservationLayout, model: ModelConfig):
         super().__init__()
@@ -91,11 +108,18 @@ class PerformerBackbone(nn.Module):
             kernel=model.attention,
             n_features=model.n_features,
         )
-        self.out_features = model.d_model + layout.size
+        self.per_sensor = model.tokens == "sensors"
+        if self.per_sensor:
+            self.out_features = 2 * model.d_model + global_width(layout)
+        else:
+            self.out_features = model.d_model + layout.size
 
     def forward(self, observation: Tensor) -> Tensor:
         current = observation[..., -self.layout.size :]  # the newest frame (the whole obs in sensor mode)
-        return torch.cat([self.encoder(self.tokenizer(observation)), current], dim=-1)
+        if not self.per_sensor:
+            return torch.cat([self.encoder(self.tokenizer(observation)), current], dim=-1)
+        encoded = self.encoder.encode(self.tokenizer(current))  # (..., N + 1, d): the UAV token is last
+        return torch.cat([encoded.mean(dim=-2), encoded[..., -1, :], global_features(self.layout, current)], dim=-1)
 
 
 def observation_width(layout: ObservationLayout, model: ModelConfig, actor_kind: str) -> int:
@@ -145,26 +169,72 @@ def make_deterministic_actor(
     return TensorDictModule(trunk, in_keys=["observation"], out_keys=["action"])
 
 
+class SetCritic(nn.Module):
+    """Q(s, a), or V(s) without an action, over the sensor tokens: a DeepSets set encoder.
+
+    φ embeds each token (a sensor's, or the UAV's; with the action appended), mean and max pool
+    the embeddings over tokens, and ρ maps the pooled features, the global features and the action
+    to the value. Pooling makes it invariant to the order of the sensors and independent of their
+    number; it reads the newest frame of a stacked observation.
+    """
+
+    def __init__(self, layout: ObservationLayout, model: ModelConfig, action_dim: int, out_features: int):
+        super().__init__()
+        self.layout, self.action_dim = layout, action_dim
+        self.tokenizer = SensorTokens(layout)
+        width = model.critic_hidden[0]
+        layer_norm = model.critic_norm == "layer"
+        self.phi = mlp(self.tokenizer.token_dim + action_dim, width, [width], model.activation, layer_norm)
+        self.rho = mlp(
+            2 * width + global_width(layout) + action_dim,
+            out_features,
+            model.critic_hidden,
+            model.activation,
+            layer_norm,
+        )
+
+    def forward(self, observation: Tensor, action: Tensor | None = None) -> Tensor:
+        frame = observation[..., -self.layout.size :]
+        tokens = self.tokenizer(frame)
+        context = [global_features(self.layout, frame)]
+        if action is not None:
+            tokens = torch.cat([tokens, action.unsqueeze(-2).expand(*tokens.shape[:-1], self.action_dim)], dim=-1)
+            context.append(action)
+        embedded = self.phi(tokens)
+        return self.rho(torch.cat([embedded.mean(dim=-2), embedded.amax(dim=-2), *context], dim=-1))
+
+
 def make_q_network(
     layout: ObservationLayout, action_spec, model: ModelConfig, actor_kind: str, out_features: int = 1
 ) -> ValueOperator:
-    """Q(s, a) MLP (``out_features`` > 1 gives TQC's quantiles)."""
-    width = observation_width(layout, model, actor_kind) + action_spec.shape[-1]
-    return ValueOperator(
-        mlp(width, out_features, model.critic_hidden, model.activation, model.critic_norm == "layer"),
-        in_keys=["observation", "action"],
-    )
+    """Q(s, a): an MLP, or the set critic when ``model.critic="set"`` (``out_features`` > 1 gives
+    TQC's quantiles)."""
+    action_dim = action_spec.shape[-1]
+    if model.critic == "set":
+        network: nn.Module = SetCritic(layout, model, action_dim, out_features)
+    else:
+        width = observation_width(layout, model, actor_kind) + action_dim
+        network = mlp(width, out_features, model.critic_hidden, model.activation, model.critic_norm == "layer")
+    return ValueOperator(network, in_keys=["observation", "action"])
 
 
 def make_value_network(layout: ObservationLayout, model: ModelConfig, actor_kind: str) -> ValueOperator:
-    """State value V(s) MLP (PPO)."""
-    return ValueOperator(
-        mlp(
-            observation_width(layout, model, actor_kind),
-            1,
-            model.critic_hidden,
-            model.activation,
-            model.critic_norm == "layer",
-        ),
-        in_keys=["observation"],
-    )
+    """State value V(s) (PPO): an MLP, or the set critic without an action."""
+    if model.critic == "set":
+        network: nn.Module = SetCritic(layout, model, 0, 1)
+    else:
+        width = observation_width(layout, model, actor_kind)
+        network = mlp(width, 1, model.critic_hidden, model.activation, model.critic_norm == "layer")
+    return ValueOperator(network, in_keys=["observation"])
+
+
+def sensor_count_dependence(model: ModelConfig, actor_kind: str) -> str | None:
+    """Why this model's networks are tied to the number of sensors, or None when none is."""
+    if actor_kind != "performer" or model.tokens != "sensors":
+        return (
+            f"its actor (model.actor={actor_kind}, model.tokens={model.tokens}) reads the flat observation, "
+            "whose width grows with N; only model.actor=performer model.tokens=sensors is independent of N"
+        )
+    if model.critic != "set":
+        return "its critic (model.critic=mlp) reads the flat observation; model.critic=set is independent of N"
+    return None

@@ -256,13 +256,17 @@ class PerformerEncoder(nn.Module):
         self.blocks = nn.ModuleList(_Block(d_model, n_heads, kernel, n_features, ffn_mult) for _ in range(n_layers))
         self.norm = nn.LayerNorm(d_model)
 
-    def forward(self, tokens: Tensor) -> Tensor:
+    def encode(self, tokens: Tensor) -> Tensor:
+        """Per-token outputs (..., seq, d_model), before pooling."""
         if tokens.dim() < 2 or tokens.shape[-1] != self.token_dim:
             raise ValueError(f"expected tokens of shape (..., seq, {self.token_dim}), got {tuple(tokens.shape)}")
         x = self.embed(tokens)
         for block in self.blocks:
             x = block(x)
-        return self.norm(x).mean(dim=-2)
+        return self.norm(x)
+
+    def forward(self, tokens: Tensor) -> Tensor:
+        return self.encode(tokens).mean(dim=-2)
 
 
 def redraw_favor_features(module: nn.Module, generator: torch.Generator | None = None) -> int:

@@ -1,0 +1,124 @@
+"""Policies independent of the sensor layout and of the number of sensors (docs/generalisation.md)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from conftest import REPO, run_cli, tiny_overrides
+from tensordict import TensorDict
+
+from uavbls.algos import ALGORITHMS
+from uavbls.builders import make_agent, make_collector, make_env, resolve_choices
+from uavbls.config import to_config
+
+TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set"]
+
+
+def build(compose_config, algo: str, n_sensors: int, *extra: str):
+    config = to_config(compose_config([*tiny_overrides(algo), *TOKENS, f"env.n_sensors={n_sensors}", *extra]))
+    choices = resolve_choices(config)
+    env = make_env(config, choices, batch_size=config.train.n_envs, device=torch.device("cpu"), seed=config.seed)
+    return config, env, make_agent(config, choices, env, torch.device("cpu"))
+
+
+def critics(agent) -> list[torch.nn.Module]:
+    loss = agent.loss_module
+    network = getattr(loss, "qvalue_network", None) or getattr(loss, "critic_network", None)
+    return [network]
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+@pytest.mark.parametrize("n_sensors", [3, 7])
+def test_every_algorithm_trains_in_token_mode_with_gradients_reaching_every_network(compose_config, algo, n_sensors):
+    config, env, agent = build(compose_config, algo, n_sensors)
+    before = {name: p.detach().clone() for name, p in agent.loss_module.named_parameters()}
+    collector = make_collector(config, env, agent, torch.device("cpu"))
+    losses = {}
+    for i, batch in enumerate(collector):
+        losses.update(agent.learn(batch))
+        if i >= 3:
+            break
+    collector.shutdown()
+    assert losses and all(torch.isfinite(v).all() for k, v in losses.items() if k.startswith("loss_"))
+    moved = {name.split(".")[0] for name, p in agent.loss_module.named_parameters() if not torch.equal(p, before[name])}
+    critic_params = [n for n in before if "phi" in n or "rho" in n]
+    assert critic_params, "the set critic is not in the loss module"
+    assert any(not torch.equal(dict(agent.loss_module.named_parameters())[n], before[n]) for n in critic_params)
+    assert moved, "no parameter moved"
+
+
+def test_every_parameter_shape_is_the_same_at_any_number_of_sensors(compose_config):
+    for algo in sorted(ALGORITHMS):
+        _, _, small = build(compose_config, algo, 3)
+        _, _, large = build(compose_config, algo, 11)
+        shapes = {n: p.shape for n, p in small.loss_module.named_parameters()}
+        assert shapes == {n: p.shape for n, p in large.loss_module.named_parameters()}, algo
+        large.load_state_dict(small.state_dict())  # a checkpoint of one N loads at another
+
+
+def permuted(observation: torch.Tensor, layout, order: torch.Tensor) -> torch.Tensor:
+    """The same observation with the sensors listed in ``order`` (every per-sensor field moved)."""
+    out = observation.clone()
+    sensors = observation[..., layout.sensors].unflatten(-1, (layout.n_sensors, 2))
+    out[..., layout.sensors] = sensors[..., order, :].flatten(-2)
+    for field in ("flags", "queues", "energy_shares") if layout.rich else ("flags",):
+        out[..., getattr(layout, field)] = observation[..., getattr(layout, field)][..., order]
+    return out
+
+
+@pytest.mark.parametrize("observation", ["paper", "rich"])
+def test_permuting_the_sensors_changes_neither_the_action_nor_the_value(compose_config, observation):
+    _, env, agent = build(compose_config, "sac", 6, f"env.observation={observation}")
+    layout = env.layout
+    torch.manual_seed(0)
+    obs = torch.rand(5, layout.size)
+    order = torch.randperm(6)
+    assert not torch.equal(order, torch.arange(6))
+    action = torch.rand(5, 3) * 2 - 1
+    with torch.no_grad():
+        trunk = agent.actor.module[0].module  # observation → (loc, scale)
+        loc, perm_loc = trunk(obs)[0], trunk(permuted(obs, layout, order))[0]
+        (critic,) = critics(agent)
+        q = critic(TensorDict({"observation": obs, "action": action}, [5]))["state_action_value"]
+        q_perm = critic(TensorDict({"observation": permuted(obs, layout, order), "action": action}, [5]))
+    torch.testing.assert_close(perm_loc, loc, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(q_perm["state_action_value"], q, rtol=1e-5, atol=1e-5)
+    # and the networks do read the sensors: moving one changes the value
+    moved = obs.clone()
+    moved[..., layout.sensors.start] = 1 - moved[..., layout.sensors.start]
+    with torch.no_grad():
+        q_moved = critic(TensorDict({"observation": moved, "action": action}, [5]))["state_action_value"]
+    assert not torch.allclose(q_moved, q)
+
+
+def train_tiny(tmp_path, name: str, *extra: str):
+    run_dir = tmp_path / name
+    result = run_cli("uavbls.train", [*tiny_overrides("sac"), *extra, f"hydra.run.dir={run_dir}"], cwd=REPO)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return run_dir
+
+
+@pytest.mark.slow
+def test_a_token_policy_evaluates_at_another_number_of_sensors_and_a_flat_one_is_refused(tmp_path):
+    tokens = train_tiny(tmp_path, "tokens", *TOKENS)
+    result = run_cli(
+        "uavbls.evaluate",
+        [f"run_dir={tokens}", "episodes=2", "env.n_sensors=7", "env.layout=resample", "env.area.size_x_m=500"],
+        cwd=REPO,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    out = tokens / "evaluation_area.size_x_m=500,layout=resample,n_sensors=7"
+    summary = json.loads((out / "eval_summary.json").read_text())
+    assert summary["env_overrides"] == {"env.n_sensors": 7, "env.layout": "resample", "env.area.size_x_m": 500.0}
+    assert len(summary["trajectory"]["sensor_position_m"]) == 7  # it ran on 7 sensors
+    assert set(summary["reference_policies"]) == {"random", "greedy_full", "tour"}
+
+    flat = train_tiny(tmp_path, "flat", "model.actor=mlp")
+    refused = run_cli("uavbls.evaluate", [f"run_dir={flat}", "episodes=2", "env.n_sensors=7"], cwd=REPO)
+    assert refused.returncode == 2
+    message = refused.stderr.strip().splitlines()[-1]
+    assert message.startswith("Cannot evaluate:") and "env.n_sensors=7" in message and "model.actor=mlp" in message
+    assert "Traceback" not in refused.stderr
+    assert not list(flat.glob("evaluation_*"))
