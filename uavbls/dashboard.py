@@ -49,7 +49,7 @@ def build_workspace(entity: str, project: str, name: str = "uavbls: Fig. 2") -> 
         )
 
     fig2 = [curve(title, (metric,)) for title, metric in FIG2_PANELS]
-    finals = [
+    finals: list[Any] = [
         wr.BarPlot(title=f"final {title}", metrics=[metric], groupby_aggfunc="mean", groupby_rangefunc="stderr")
         for title, metric in FIG2_PANELS
     ]
