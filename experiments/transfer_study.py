@@ -1,0 +1,145 @@
+"""Zero-shot transfer: token policies trained at one number of sensors on random layouts,
+evaluated at other numbers of sensors and area sizes, next to the Tour, Greedy at full power and
+a policy trained at that number; and a fixed-layout policy on new layouts (how much a one-map
+policy overfits).
+
+``python -m experiments.transfer_study [--algo sac_pp] [--budget-s 240] [--seeds 0 1] [--parallel 2]``
+
+Training (each a fresh process through ``uavbls.train.Training``, ``train.max_wall_s`` = budget,
+one torch thread, ``--parallel`` at once, run folders kept under ``--work-dir`` so a restarted
+study reuses finished runs):
+- ``tokens_n<N>``: ``model.actor=performer model.tokens=sensors model.critic=set env.layout=resample``
+  at ``env.n_sensors=N`` for N in ``--train-n`` (the first is the transfer source, by default 20);
+- ``flat_fixed``: the default flat policy on the default fixed layout, at the source N.
+Evaluation (``uavbls.evaluate.evaluate_run``, the CLI's code, on held-out episode seeds, so on
+layouts never seen in training): every token policy of the source N at each ``--eval-n`` and
+``--areas`` (square side, m) on resampled layouts; each ``tokens_n<N>`` at its own N; the flat
+policy on resampled layouts of its N and area. The references come from each evaluation's own
+report, on the same episodes. Prints a table, writes JSON (rewritten after every step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+OBJECTIVE = "eval/episode_reward"
+TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set", "env.layout=resample"]
+
+
+def train(run_dir: Path, overrides: list[str], seed: int, budget_s: float) -> str:
+    """Train one run into ``run_dir`` (skipped when it already finished); returns the folder."""
+    if (run_dir / "eval_summary.json").exists():
+        return str(run_dir)
+    from experiments.learning_curves import compose_run
+    from uavbls.train import Training
+
+    cfg = compose_run(
+        [*overrides, f"seed={seed}", f"train.max_wall_s={budget_s}", "threads=1", "train.total_frames=1_000_000_000"]
+    )
+    cfg.overwrite = True  # a run cut short before its summary starts again
+    Training(cfg, run_dir).run()
+    return str(run_dir)
+
+
+def evaluate(run_dir: str, env_overrides: dict[str, Any], episodes: int) -> dict[str, Any]:
+    from uavbls.config import EvaluateConfig
+    from uavbls.evaluate import evaluate_run
+
+    result = evaluate_run(EvaluateConfig(run_dir=run_dir, episodes=episodes), env_overrides)
+    references = {label: summary[OBJECTIVE] for label, summary in result["reference_policies"].items()}
+    return {
+        "policy": result["metrics"][OBJECTIVE],
+        "fairness": result["metrics"]["eval/fairness"],
+        **references,
+    }
+
+
+def area_overrides(side_m: float) -> dict[str, Any]:
+    return {"env.area.size_x_m": side_m, "env.area.size_y_m": side_m}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algo", default="sac_pp")
+    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 5, 10, 30, 50])
+    parser.add_argument("--eval-n", type=int, nargs="+", default=[5, 10, 20, 30, 50])
+    parser.add_argument("--areas", type=float, nargs="+", default=[400.0, 600.0], help="square area sides [m]")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--budget-s", type=float, default=240.0)
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--parallel", type=int, default=2)
+    parser.add_argument("--work-dir", type=Path, default=Path("outputs/transfer_study"))
+    parser.add_argument("--out", type=Path, default=Path("experiments/results/transfer_study.json"))
+    parser.add_argument("--quick", action="store_true", help="a smoke run: tiny scenario and budget, one seed")
+    args = parser.parse_args()
+    common = [f"algo={args.algo}"]
+    if args.quick:
+        args.train_n, args.eval_n, args.areas, args.seeds = [4, 6], [4, 6], [400.0, 500.0], [0]
+        args.budget_s, args.episodes = 5.0, 2
+        common += ["env.horizon_slots=20", "train.n_envs=8", "algo.frames_per_batch=32", "algo.batch_size=32"]
+        common += ["algo.init_random_frames=64", "train.eval_every_frames=256", "eval.episodes=2"]
+        common += ["model.d_model=16", "model.n_features=8", "replay.capacity=10000"]
+    source = args.train_n[0]
+    runs: dict[str, tuple[list[str], int]] = {}
+    for seed in args.seeds:
+        for n in args.train_n:
+            runs[f"tokens_n{n}/s{seed}"] = ([*common, *TOKENS, f"env.n_sensors={n}"], seed)
+        runs[f"flat_fixed/s{seed}"] = ([*common, f"env.n_sensors={source}"], seed)
+    start = time.time()
+    with ProcessPoolExecutor(args.parallel, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
+        futures = {
+            name: pool.submit(train, args.work_dir / name.replace("/", "_"), overrides, seed, args.budget_s)
+            for name, (overrides, seed) in runs.items()
+        }
+        folders = {name: future.result() for name, future in futures.items()}
+    results: dict[str, Any] = {
+        "command": "python -m experiments.transfer_study " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
+        "train_s": time.time() - start,
+        "rows": [],
+    }
+    for seed in args.seeds:
+        for n in args.eval_n:
+            for side in args.areas:
+                overrides = {"env.n_sensors": n, "env.layout": "resample", **area_overrides(side)}
+                row = {"seed": seed, "eval_n": n, "area_m": side, "trained": f"tokens_n{source}"}
+                row.update(evaluate(folders[f"tokens_n{source}/s{seed}"], overrides, args.episodes))
+                own = f"tokens_n{n}/s{seed}"
+                if own in folders and side == args.areas[0]:
+                    row["trained_at_this_n"] = evaluate(folders[own], overrides, args.episodes)["policy"]
+                results["rows"].append(row)
+        flat = {"env.layout": "resample", **area_overrides(args.areas[0])}
+        row = {"seed": seed, "eval_n": source, "area_m": args.areas[0], "trained": "flat_fixed"}
+        results["rows"].append({**row, **evaluate(folders[f"flat_fixed/s{seed}"], flat, args.episodes)})
+        fixed = evaluate(folders[f"flat_fixed/s{seed}"], {}, args.episodes)["policy"]
+        results["rows"][-1]["on_its_training_layout"] = fixed
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {args.out}")
+    print(
+        "| trained | eval N | area (m) | policy | trained at this N | on its training layout | Tour | Greedy P_max | random |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    keys = sorted({(r["trained"], r["eval_n"], r["area_m"]) for r in results["rows"]})
+    for trained, n, side in keys:
+        rows = [r for r in results["rows"] if (r["trained"], r["eval_n"], r["area_m"]) == (trained, n, side)]
+
+        def mean(key: str, rows: list[dict[str, Any]] = rows) -> str:
+            values = [r[key] for r in rows if key in r]
+            return f"{statistics.mean(values):+.1f}" if values else "—"
+
+        print(
+            f"| {trained} | {n} | {side:.0f} | {mean('policy')} | {mean('trained_at_this_n')} "
+            f"| {mean('on_its_training_layout')} "
+            f"| {mean('tour')} | {mean('greedy_full')} | {mean('random')} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
