@@ -8,8 +8,9 @@
 (2) Training update: one SAC-PP update (the real ``make_agent``: Performer actor, prioritized
     replay, TorchRL's ``SACLoss``) on a buffer filled by a random-policy rollout, median of
     ``--repeats`` runs of ``--updates`` updates, (a) over N at the default batch of 256, with
-    the Performer's tokens both ``temporal`` (K = 4 frames of a 3N+3-wide observation: the MLP
-    widths grow with N) and ``sensors`` (N+1 tokens: FAVOR+ attention over the sensors), and
+    the Performer's tokens ``temporal`` (K = 4 frames of a 3N+3-wide observation: the MLP
+    widths grow with N), ``sensors`` (N+1 tokens: FAVOR+ attention over the sensors) and
+    ``sensors_set`` (the same actor with the set critic: no width depends on N), and
     (b) over the update's batch size at N = 20. The same least-squares fit against N and
     against the batch size.
 
@@ -37,6 +38,14 @@ import torchrl
 
 from uavbls.benchmarking import agent_with_filled_buffer, compose_config, cpu_model, write_json
 from uavbls.envs import UavBlsEnv
+
+# The SAC-PP update's models against N: the temporal Performer (flat MLP critic), the sensor-token
+# actor with the flat critic, and the fully N-independent token model (set critic).
+TOKEN_VARIANTS: dict[str, list[str]] = {
+    "temporal": ["model.tokens=temporal"],
+    "sensors": ["model.tokens=sensors"],
+    "sensors_set": ["model.tokens=sensors", "model.critic=set"],
+}
 
 
 def parse_args() -> argparse.Namespace:
@@ -139,9 +148,9 @@ def main() -> None:
     load_before = os.getloadavg()
     env_rows = bench_env(args)
     update_rows: list[dict[str, Any]] = []
-    for tokens in ("temporal", "sensors"):
+    for tokens, variant in TOKEN_VARIANTS.items():
         for n_sensors in args.sensors:
-            row = bench_update([f"env.n_sensors={n_sensors}", f"model.tokens={tokens}"], args)
+            row = bench_update([f"env.n_sensors={n_sensors}", *variant], args)
             row.update({"sweep": "sensors", "tokens": tokens, "n_sensors": n_sensors, "batch": 256})
             update_rows.append(row)
             print(
@@ -160,7 +169,7 @@ def main() -> None:
         ),
         "env_step_vs_NB": fit_line([r["n_sensors"] * r["batch"] for r in env_rows], [r["step_s"] for r in env_rows]),
     }
-    for tokens in ("temporal", "sensors"):
+    for tokens in TOKEN_VARIANTS:
         rows = [r for r in update_rows if r["sweep"] == "sensors" and r["tokens"] == tokens]
         fits[f"update_vs_N_{tokens}"] = fit_line([r["n_sensors"] for r in rows], [r["update_s"] for r in rows])
     rows = [r for r in update_rows if r["sweep"] == "batch"]

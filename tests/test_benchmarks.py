@@ -43,9 +43,13 @@ def test_bench_scaling_quick_writes_rows_and_fits(tmp_path):
     record = json.loads(out.read_text())
     assert {(row["n_sensors"], row["batch"]) for row in record["env"]} == {(10, 16), (10, 64), (20, 16), (20, 64)}
     assert all(row["raw_step_s"] > 0 and row["step_s"] > 0 for row in record["env"])
-    assert {"env_raw_step_vs_NB", "update_vs_N_temporal", "update_vs_N_sensors", "update_vs_batch"} <= set(
-        record["fits"]
-    )
+    assert {
+        "env_raw_step_vs_NB",
+        "update_vs_N_temporal",
+        "update_vs_N_sensors",
+        "update_vs_N_sensors_set",
+        "update_vs_batch",
+    } <= set(record["fits"])
     widths = {row["n_sensors"]: row["observation_width"] for row in record["update"] if row["tokens"] == "temporal"}
     assert widths[20] > widths[10]  # the observation grows with the number of sensors
 
