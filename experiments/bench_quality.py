@@ -174,12 +174,12 @@ def run_job(learner: str, point: str, seed: int, budget_s: float, sb3_eval_every
 
 
 # ---------------------------------------------------------------------------------------- table
-def chosen_point(runs: dict[str, dict[str, Any]], learner: str) -> str | None:
+def chosen_point(runs: dict[str, dict[str, Any]], learner: str, points: list[str]) -> str | None:
     """The grid point whose seed-0 run has the best plateau, once every point has run."""
-    scores = {p: runs.get(key(learner, p, 0)) for p in GRID}
+    scores = {p: runs.get(key(learner, p, 0)) for p in points}
     if any(r is None for r in scores.values()):
         return None
-    return max(GRID, key=lambda p: plateau(scores[p]["curve"]))
+    return max(points, key=lambda p: plateau(scores[p]["curve"]))
 
 
 def key(learner: str, point: str, seed: int) -> str:
@@ -188,13 +188,14 @@ def key(learner: str, point: str, seed: int) -> str:
 
 def learner_rows(results: dict[str, Any], seeds: list[int]) -> list[dict[str, Any]]:
     rows = []
+    points = results["points"]
     for learner in results["learners"]:
-        point = chosen_point(results["runs"], learner)
+        point = chosen_point(results["runs"], learner, points)
         if point is None:
             continue
         runs = [results["runs"][k] for s in [0, *seeds] if (k := key(learner, point, s)) in results["runs"]]
         row: dict[str, Any] = {"learner": learner, "point": point, "seeds": [r["seed"] for r in runs]}
-        row["grid_plateaus"] = {p: plateau(results["runs"][key(learner, p, 0)]["curve"]) for p in GRID}
+        row["grid_plateaus"] = {p: plateau(results["runs"][key(learner, p, 0)]["curve"]) for p in points}
         for label in ("greedy_full", "tour"):
             times = [r[f"time_to_{label}_s"] for r in runs]
             reached = [t for t in times if t is not None]
@@ -215,12 +216,12 @@ def format_table(rows: list[dict[str, Any]], budget_s: float) -> str:
         return ", ".join(f"{t:.0f}" if t is not None else f">{budget_s:.0f}" for t in values)
 
     lines = [
-        "| learner | grid point (plateau paper / rich, seed 0) | plateau per seed | "
+        "| learner | chosen point (seed-0 plateau of each point) | plateau per seed | "
         "reached Greedy | s to Greedy (per seed) | reached Tour | s to Tour (per seed) |",
         "|---|---|---|---:|---|---:|---|",
     ]
     for row in rows:
-        grid = " / ".join(f"{row['grid_plateaus'][p]:+.0f}" for p in GRID)
+        grid = ", ".join(f"{p} {v:+.0f}" for p, v in row["grid_plateaus"].items())
         n = len(row["seeds"])
         lines.append(
             f"| {row['learner']} | {row['point']} ({grid}) | {', '.join(f'{v:+.0f}' for v in row['plateaus'])} "
@@ -255,7 +256,8 @@ def speedups(rows: list[dict[str, Any]], budget_s: float) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--learners", nargs="+", default=[*OURS, *SB3_LEARNERS], choices=[*OURS, *SB3_LEARNERS])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="seeds after seed 0 chose the grid point")
+    parser.add_argument("--seeds", type=int, nargs="*", default=[1, 2], help="seeds after seed 0 chose the grid point")
+    parser.add_argument("--points", nargs="+", default=list(GRID), choices=list(GRID), help="the grid points to run")
     parser.add_argument("--budget-s", type=float, default=300.0, help="training wall seconds per run")
     parser.add_argument(
         "--sb3-eval-every-s", type=float, default=20.0, help="SB3: training seconds between evaluations"
@@ -279,6 +281,7 @@ def main() -> None:
         machine=machine_info("cpu"),
         budget_s=args.budget_s,
         grid=GRID,
+        points=args.points,
         learners=args.learners,
         seeds=[0, *args.seeds],
         command="python -m experiments.bench_quality "
@@ -289,9 +292,9 @@ def main() -> None:
     )
 
     def pending() -> list[tuple[str, str, int]]:
-        jobs = [(learner, p, 0) for learner in args.learners for p in GRID]
+        jobs = [(learner, p, 0) for learner in args.learners for p in args.points]
         for learner in args.learners:
-            if (point := chosen_point(results["runs"], learner)) is not None:
+            if (point := chosen_point(results["runs"], learner, args.points)) is not None:
                 jobs += [(learner, point, s) for s in args.seeds]
         return [job for job in jobs if key(*job) not in results["runs"]]
 
