@@ -152,7 +152,7 @@ def test_memory_per_stored_transition_fits_a_million_transitions_in_a_few_gb(com
     # with n-step returns (the parallel regime's default) the int64 steps to the bootstrap
     n_step_bytes = 8 if config.algo.n_step > 1 else 0
     assert bytes_per_transition == 4 * (2 * frames * obs + 3 + 1) + 2 + 8 + n_step_bytes
-    assert bytes_per_transition * 1e6 < 2.5e9
+    assert bytes_per_transition * 1e6 < 4e9  # rich observation, K = 4 frames: 3.3 GB
 
 
 @pytest.mark.slow

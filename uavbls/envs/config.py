@@ -318,7 +318,11 @@ class EnvConfig:
     layout_seed: int = 0  # seed of the fixed layout, separate from the episode seed so that
     # evaluation on held-out seeds keeps the sensor map and varies only the traffic and fading
     sensor_positions_m: list[list[float]] | None = None  # explicit [[x, y], ...]; overrides layout
-    observation: str = "paper"  # "paper": UAV, sensor positions, flags; "rich": + queues, energy, time
+    # "rich": the paper's state + each sensor's queue and harvested-energy share and the time left
+    # (docs/model.md §3.1). The default because the paper's state ("paper": UAV, sensor positions,
+    # flags) omits what the reward's fairness term is computed from, so it is not Markov, and with
+    # "rich" SAC-PP, PPO and TD3 learned far more in the same time (docs/algorithms.md).
+    observation: str = "rich"
     area: AreaConfig = field(default_factory=AreaConfig)
     uav: UavConfig = field(default_factory=UavConfig)
     wpt: WptConfig = field(default_factory=WptConfig)

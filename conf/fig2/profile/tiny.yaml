@@ -12,6 +12,7 @@ curve_points: 10
 n_boot: 300
 train_overrides:
   - regime=per_frame  # the budgets below are counted in per-frame batches
+  - env.observation=paper  # the paper's state, which Fig. 2 reproduces
   - env.n_sensors=4
   - env.horizon_slots=20
   - train.n_envs=4
