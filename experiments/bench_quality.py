@@ -3,7 +3,7 @@ episodes first reaches Greedy at full power and the planned Tour, for each of ou
 its ``regime=parallel`` settings, next to Stable-Baselines3's SAC and PPO on the Gymnasium view.
 
 ``python -m experiments.bench_quality [--budget-s 300] [--parallel 2] [--learners ...] [--out FILE]``
-(``--quick``: 12-second budgets, a smoke run)
+(``--quick``: 8-second budgets, a smoke run)
 
 **One search, the same for every learner.** Each learner (ours and SB3's) gets the same grid of
 ``GRID`` points (today the observation: the paper's state or ``rich``), each trained once on
@@ -264,10 +264,10 @@ def main() -> None:
     )
     parser.add_argument("--parallel", type=int, default=2, help="runs at once, each a fresh process on one thread")
     parser.add_argument("--out", type=Path, default=Path("experiments/results/bench_quality.json"))
-    parser.add_argument("--quick", action="store_true", help="a smoke run: 12 s budgets, seed 1 after seed 0")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 8 s budgets, seed 1 after seed 0")
     args = parser.parse_args()
     if args.quick:
-        args.budget_s, args.seeds, args.sb3_eval_every_s = 12.0, [1], 4.0
+        args.budget_s, args.seeds, args.sb3_eval_every_s = 8.0, [1], 4.0
     if 0 in args.seeds:
         parser.error("--seeds: seed 0 is the grid's seed; give the others")
 
