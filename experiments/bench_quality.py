@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from multiprocessing import get_context
@@ -128,8 +129,8 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
     def evaluation() -> dict[str, float]:
         resume = clock.pause()
         metrics = evaluate(eval_env, policy, seed=eval_seed)[0]
-        point = {"wall_s": clock.seconds(), "frames": model.num_timesteps, "updates": model._n_updates}
-        curve.append({**point, **{k: v for k, v in metrics.items() if not k.endswith("_std")}})
+        counters = {"wall_s": clock.seconds(), "frames": model.num_timesteps, "updates": model._n_updates}
+        curve.append({**counters, **{k: v for k, v in metrics.items() if not k.endswith("_std")}})
         print(f"  {learner}/{point} seed {seed}: {curve[-1]['wall_s']:.0f} s {metrics[OBJECTIVE]:+.1f}", flush=True)
         resume()
         return metrics
@@ -276,8 +277,10 @@ def main() -> None:
     results: dict[str, Any] = json.loads(args.out.read_text()) if args.out.exists() else {"runs": {}}
     if results.get("budget_s", args.budget_s) != args.budget_s:
         parser.error(f"{args.out} holds runs of --budget-s {results['budget_s']}: use another --out")
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     results.update(
         benchmark="bench_quality",
+        commit=commit or "unknown",
         machine=machine_info("cpu"),
         budget_s=args.budget_s,
         grid=GRID,

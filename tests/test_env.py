@@ -368,7 +368,9 @@ def test_default_config_is_valid_and_a_config_error_is_a_value_error() -> None:
 
 def test_paper_observation_layout() -> None:
     config = EnvConfig(
-        n_sensors=5, sensor_positions_m=[[0.0, 0.0], [400.0, 400.0], [100.0, 300.0], [50.0, 50.0], [200.0, 10.0]]
+        n_sensors=5,
+        sensor_positions_m=[[0.0, 0.0], [400.0, 400.0], [100.0, 300.0], [50.0, 50.0], [200.0, 10.0]],
+        observation="paper",
     )
     env = UavBlsEnv(config, batch_size=2)
     layout = ObservationLayout(5, rich=False)

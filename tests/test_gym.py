@@ -34,7 +34,7 @@ def test_registered_id_makes_the_env_with_its_config() -> None:
     env = gymnasium.make(ENV_ID, config=config)
     assert isinstance(env.unwrapped, UavBlsGymEnv)
     assert env.unwrapped.config is config
-    assert env.observation_space.shape == (2 + 3 * 4,)
+    assert env.observation_space.shape == (2 + 5 * 4 + 1,)  # the default rich observation
     assert env.action_space.shape == (3,)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
