@@ -379,8 +379,8 @@ class TourPolicy(BaselinePolicy):
         next_sensor = order.gather(-1, stop.unsqueeze(-1))
         target = sensors.gather(-2, next_sensor.unsqueeze(-1).expand(*batch, 1, 2)).squeeze(-2)
         move, new_xy = self.move_toward(uav, target)
-        for key, value in ((self.order_key, order), (self.dwell_limit_key, limit)):
-            td.set(key, value)
+        td.set(self.order_key, order)
+        td.set(self.dwell_limit_key, limit)
         td.set(self.stop_key, stop)
         td.set(self.dwell_key, dwell)
         if self.power == "full":

@@ -115,7 +115,7 @@ def evaluate_run(args: EvaluateConfig, env_overrides: dict[str, Any] | None = No
     )
     # A transfer evaluation gets its own folder, named by what changed.
     slug = ",".join(
-        f"{key.removeprefix('env.')}={value:g}" if isinstance(value, float) else f"{key.removeprefix('env.')}={value}"
+        f"{key.removeprefix('env.')}={f'{value:g}' if isinstance(value, float) else value}"
         for key, value in sorted(env_overrides.items())
     )
     out_dir = run_dir / ("evaluation" if not slug else f"evaluation_{slug}")
