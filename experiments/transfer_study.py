@@ -57,6 +57,7 @@ def evaluate(run_dir: str, env_overrides: dict[str, Any], episodes: int) -> dict
     return {
         "policy": result["metrics"][OBJECTIVE],
         "fairness": result["metrics"]["eval/fairness"],
+        "per_episode": result["per_episode"]["episode_reward"],
         **references,
     }
 
