@@ -264,3 +264,37 @@ def test_n_step_held_steps_survive_a_checkpoint(compose_config):
     original_rewards = agent.buffer.storage.get(torch.arange(agent.stored))["next", "reward"][-len(resumed_rewards) :]
     torch.testing.assert_close(resumed_rewards, original_rewards)
     assert resumed.stored == agent.stored
+
+
+@pytest.mark.parametrize("prioritized", [False, True])
+def test_fused_tqc_critic_loss_equals_torchrl_tqc_loss(compose_config, monkeypatch, prioritized):
+    """The chunked quantile Huber loss against TorchRL's own ``TQCLoss.qvalue_v2_loss`` on the same
+    module, parameters, batch and random draws: the same loss, TD errors and critic gradients."""
+    from torchrl.objectives import TQCLoss
+
+    from uavbls.algos import tqc
+    from uavbls.algos.tqc import FusedTQCLoss
+
+    monkeypatch.setattr(tqc, "CHUNK_ELEMENTS", 3000)  # one sample per chunk
+
+    replay = "replay=prioritized" if prioritized else "replay=uniform"
+    config, _, env, agent = build(compose_config, "tqc", replay, "algo.init_random_frames=1000000")
+    collect(config, env, agent, batches=3)
+    loss = agent.loss_module
+    assert isinstance(loss, FusedTQCLoss)
+    sample = agent.buffer.sample().apply(lambda x: x.double() if x.is_floating_point() else x)
+    loss.double()
+    results = []
+    for implementation in (TQCLoss.qvalue_v2_loss, FusedTQCLoss.qvalue_v2_loss):
+        loss.zero_grad()
+        torch.manual_seed(0)  # the same next actions for the target
+        value, info = implementation(loss, sample.clone())
+        value.backward()
+        grads = [p.grad.clone() for p in loss.qvalue_network_params.values(True, True) if p.grad is not None]
+        results.append((value.detach(), info["td_error"].detach(), grads))
+    (reference, td_reference, grads_reference), (fused, td_fused, grads_fused) = results
+    assert grads_reference and len(grads_reference) == len(grads_fused)
+    torch.testing.assert_close(fused, reference, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(td_fused, td_reference, rtol=1e-12, atol=1e-12)
+    for a, b in zip(grads_fused, grads_reference):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
