@@ -148,3 +148,23 @@ def test_resuming_a_finished_run_only_evaluates(tmp_path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert json.loads((run_dir / "eval_summary.json").read_text())["frames"] == frames
+
+
+@pytest.mark.parametrize(
+    ("extra", "stopped", "frames"),
+    [
+        # window 1 compares the 2nd evaluation (frame 128) with the 1st (64); any change is below 1e9
+        (["train.plateau_window=1", "train.plateau_tolerance=1e9"], "plateau", 128),
+        (["train.max_wall_s=1e-9"], "max_wall_s", 32),  # out of time after the first batch of 32
+        (["train.total_frames=96"], "total_frames", 96),
+    ],
+)
+def test_the_summary_says_what_ended_training(compose_config, tmp_path, extra, stopped, frames):
+    from uavbls.train import Training
+
+    cfg = compose_config(
+        [*tiny_overrides("sac"), "train.total_frames=100000", "train.eval_every_frames=64", "train.plots=false", *extra]
+    )
+    result = Training(cfg, tmp_path).run()
+    assert (result["stopped"], result["frames"]) == (stopped, frames)
+    assert json.loads((tmp_path / "eval_summary.json").read_text())["stopped"] == stopped

@@ -100,3 +100,16 @@ def test_hierarchical_bootstrap_with_one_run_resamples_episodes():
 def test_bad_confidence_is_refused():
     with pytest.raises(ValueError, match="confidence"):
         bootstrap_ci([1.0, 2.0], confidence=95)
+
+
+def test_plateau_is_a_rise_between_the_last_two_windows_below_the_tolerance():
+    from uavbls.stats import plateau_reached
+
+    rising = [0, 10, 20, 30, 40, 50]  # windows of 3: means 10 and 40, a rise of 30
+    assert not plateau_reached(rising, window=3, tolerance=30)
+    assert plateau_reached(rising, window=3, tolerance=30.001)
+    assert plateau_reached([5, 9, 7, 1], window=2, tolerance=0.5)  # a fall: means 7 then 4
+    assert not plateau_reached([1, 1, 1], window=2, tolerance=100)  # too short for two windows
+    assert plateau_reached([-100, 3, 3, 3, 3], window=2, tolerance=1e-9)  # only the last 2·window count
+    with pytest.raises(ValueError, match="window=0"):
+        plateau_reached([1, 2], window=0, tolerance=1)

@@ -159,6 +159,11 @@ class TrainConfig:
     # Stop after this many seconds of training (evaluation time excluded) at the next batch, then
     # checkpoint, evaluate and report as at the end; resume= continues toward total_frames.
     max_wall_s: float | None = None
+    # Stop once the evaluation reward has flattened (uavbls.stats.plateau_reached): the mean of the
+    # last plateau_window evaluations exceeds the mean of the plateau_window before them by less
+    # than plateau_tolerance (reward units). null: never; train to total_frames or max_wall_s.
+    plateau_window: int | None = None
+    plateau_tolerance: float = 10.0
     progress: bool = True  # tqdm progress bar
     plots: bool = True  # training-curve and trajectory PNGs at the end
     # Also checkpoint the replay buffer (content and PER priorities), so that resume=<run_dir>
@@ -170,6 +175,11 @@ class TrainConfig:
             require(getattr(self, name) >= 1, f"train.{name}", getattr(self, name), "must be an integer >= 1")
         if self.max_wall_s is not None:
             require(self.max_wall_s > 0, "train.max_wall_s", self.max_wall_s, "must be > 0 or null")
+        if self.plateau_window is not None:
+            require(
+                self.plateau_window >= 1, "train.plateau_window", self.plateau_window, "must be an integer >= 1 or null"
+            )
+        require(self.plateau_tolerance >= 0, "train.plateau_tolerance", self.plateau_tolerance, "must be >= 0")
 
 
 @dataclass

@@ -54,6 +54,7 @@ from uavbls.loggers import RunLogger, read_metrics, truncate_metrics
 from uavbls.plots import plot_training_curve, plot_trajectory
 from uavbls.schemas import register_configs
 from uavbls.scoring import evaluate, format_summary, reference_summaries, run_summary
+from uavbls.stats import plateau_reached
 from uavbls.validation import ConfigError, first_line
 
 register_configs()
@@ -206,6 +207,8 @@ class Training:
         )
         self.best_objective, self.logger_run_id = -float("inf"), None
         self.last_eval: dict[str, float] = {}
+        self.eval_rewards: list[float] = []  # every evaluation's episode reward: the plateau criterion's curve
+        self.stopped = "total_frames"  # what ended training: total_frames | max_wall_s | plateau
         self.last_episode_reward = float("nan")
         self.total_frames = self.planned_frames()
 
@@ -252,6 +255,7 @@ class Training:
                 f"{self.run_dir / 'metrics.jsonl'}: dropped a partial last line (the run died while writing it)",
                 file=sys.stderr,
             )
+        self.eval_rewards = [r["eval/episode_reward"] for r in read_metrics(self.run_dir) if "eval/episode_reward" in r]
         print(f"Resuming {self.run_dir} at frame {self.agent.frames} (update {self.agent.updates})")
         return state
 
@@ -340,6 +344,13 @@ class Training:
                     self.last_eval, _, _ = evaluate(self.eval_env, agent.eval_policy, seed=self.eval_seed)
                     self.eval_s += time.perf_counter() - eval_start
                     metrics.update(self.last_eval)
+                    self.eval_rewards.append(self.last_eval["eval/episode_reward"])
+                    if out_of_time:
+                        self.stopped = "max_wall_s"
+                    if train_cfg.plateau_window is not None and plateau_reached(
+                        self.eval_rewards, train_cfg.plateau_window, train_cfg.plateau_tolerance
+                    ):
+                        finished, self.stopped = True, "plateau"
                     if self.last_eval["eval/episode_reward"] > self.best_objective:
                         self.best_objective = self.last_eval["eval/episode_reward"]
                         self.checkpoint("best", self.best_objective)
@@ -388,6 +399,7 @@ class Training:
             evaluation=evaluation,
             references=reference_summaries(self.eval_env, seed=self.eval_seed),
             wall_time_s=time.perf_counter() - self.start,
+            stopped=self.stopped,
         )
         (run_dir / "eval_summary.json").write_text(json.dumps(result, indent=1))
         if config.train.plots:
