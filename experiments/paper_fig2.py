@@ -65,7 +65,6 @@ PANELS = {
     "fairness": ("(d) Jain fairness at episode end", "fairness", 1.0),
 }
 OBJECTIVE = "episode_reward"
-CURVE_KEY = "train/episode_reward"
 # Overrides that do not change what a run learns; a reused run may differ in them.
 IGNORED_OVERRIDES = ("logger", "threads", "device", "train.progress", "run_name")
 
@@ -100,6 +99,14 @@ class Fig2Config:
     reference: str = "sac_pp"  # the policy whose probability of improvement over each other one is reported
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     total_frames: int = MISSING  # environment steps per run (set by the profile)
+    observation: str = "paper"  # env.observation of every run: the paper's state, or rich (the Markov one)
+    max_wall_s: float | None = None  # train.max_wall_s of every run: seconds of training, evaluations excluded
+    # train.plateau_window / plateau_tolerance of every run: stop once the evaluation reward has
+    # flattened (uavbls.stats.plateau_reached); null: train the whole budget
+    plateau_window: int | None = None
+    plateau_tolerance: float = 10.0
+    curve_key: str = "train/episode_reward"  # panel (a)'s metric; eval/episode_reward: the held-out evaluations
+    curve_axis: str = "frames"  # panel (a)'s x axis: environment frames, or train_s (seconds of training)
     train_overrides: list[str] = field(default_factory=list)  # given to every run (e.g. a smaller env)
     algo_overrides: dict[str, list[str]] = field(default_factory=dict)  # extra overrides per algo=<name>
     logger: str = "wandb"  # logger of the training runs (wandb runs offline unless logger.mode=online)
@@ -122,6 +129,10 @@ class Fig2Config:
             raise ValueError(
                 f"jobs={self.jobs!r} is invalid: must be an integer >= 1, or null for CPU cores // threads"
             )
+        if self.observation not in ("paper", "rich"):
+            raise ValueError(f"observation={self.observation!r} is invalid: must be 'paper' or 'rich'")
+        if self.curve_axis not in ("frames", "train_s"):
+            raise ValueError(f"curve_axis={self.curve_axis!r} is invalid: must be 'frames' or 'train_s'")
 
 
 ConfigStore.instance().store(name="fig2_schema", node=Fig2Config)
@@ -153,6 +164,13 @@ def plan_runs(cfg: Fig2Config, out_dir: Path) -> list[Run]:
                 *overrides,
                 *cfg.algo_overrides.get(algo, []),
                 *cfg.train_overrides,
+                f"env.observation={cfg.observation}",
+                *([f"train.max_wall_s={cfg.max_wall_s}"] if cfg.max_wall_s is not None else []),
+                *(
+                    [f"train.plateau_window={cfg.plateau_window}", f"train.plateau_tolerance={cfg.plateau_tolerance}"]
+                    if cfg.plateau_window is not None
+                    else []
+                ),
                 f"seed={seed}",
                 f"train.total_frames={cfg.total_frames}",
                 f"logger={cfg.logger}",
@@ -301,7 +319,16 @@ class Policy:
     scores: dict[str, np.ndarray]
     trajectory: dict[str, Any]
     seeds: list[int | None]
-    curves: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # (steps, train/episode_reward) per run
+    curves: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # (x, curve_key) per run
+    runs: list[dict[str, Any]] = field(default_factory=list)  # per run: what ended it and its evaluation curve
+
+
+def run_curve(records: list[dict[str, Any]], key: str, axis: str) -> tuple[np.ndarray, np.ndarray]:
+    """(x, metric) of one run's logged ``key``, x in frames or in seconds of training (``time/train_s``)."""
+    x_key = "step" if axis == "frames" else "time/train_s"
+    points = [(r[x_key], r[key]) for r in records if isinstance(r.get(key), (int, float)) and x_key in r]
+    xs, values = zip(*points) if points else ((), ())
+    return np.asarray(xs, dtype=float), np.asarray(values, dtype=float)
 
 
 def collect(
@@ -311,16 +338,22 @@ def collect(
     for variant_id in cfg.algorithms:
         mine = [run for run in runs if run.variant == variant_id]
         results = [evaluations[run.name] for run in mine]
-        curves = []
+        curves, plateaus = [], []
         for run in mine:
-            points = [
-                (r["step"], r[CURVE_KEY])
-                for r in read_metrics(run.run_dir)
-                if isinstance(r.get(CURVE_KEY), (int, float))
-            ]
-            if points:
-                steps, values = zip(*points)
-                curves.append((np.asarray(steps, dtype=float), np.asarray(values, dtype=float)))
+            records = read_metrics(run.run_dir)
+            curves.append(run_curve(records, cfg.curve_key, cfg.curve_axis))
+            summary = json.loads((run.run_dir / "eval_summary.json").read_text())
+            train_s, rewards = run_curve(records, "eval/episode_reward", "train_s")
+            plateaus.append(
+                {
+                    "seed": run.seed,
+                    "stopped": summary.get("stopped", "total_frames"),
+                    "train_s": train_s.tolist(),
+                    "eval_reward": rewards.tolist(),
+                    "frames": summary["frames"],
+                    "updates": summary["updates"],
+                }
+            )
         policies.append(
             Policy(
                 variant_id,
@@ -329,7 +362,8 @@ def collect(
                 score_matrices(results),
                 results[0]["trajectory"],
                 [r.seed for r in mine],
-                curves,
+                [c for c in curves if len(c[0])],
+                plateaus,
             )
         )
     for baseline_id, results in baselines.items():
@@ -352,15 +386,18 @@ def score_matrices(results: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 def learning_curves(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator) -> dict[str, Any]:
-    """Each run's ``train/episode_reward`` interpolated on one step grid over the range every run
-    covers; mean and bootstrap interval across seeds at each grid point."""
+    """Each run's ``cfg.curve_key`` interpolated on one grid of ``cfg.curve_axis``; mean and
+    bootstrap interval across seeds at each grid point. The grid covers the range every run covers;
+    for a held-out evaluation curve it reaches the longest run, and a run that stopped earlier keeps
+    its last value (its policy no longer changes, and its evaluations use the same episodes)."""
     learned = [p for p in policies if p.curves]
     if not learned:
-        return {"steps": [], "policies": {}}
+        return {"steps": [], "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
     low = max(steps[0] for p in learned for steps, _ in p.curves)
-    high = min(steps[-1] for p in learned for steps, _ in p.curves)
+    ends = [steps[-1] for p in learned for steps, _ in p.curves]
+    high = max(ends) if cfg.curve_key.startswith("eval/") else min(ends)
     grid = np.linspace(low, high, cfg.curve_points) if high > low else np.array([high])
-    out: dict[str, Any] = {"steps": grid.tolist(), "policies": {}}
+    out: dict[str, Any] = {"steps": grid.tolist(), "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
     for policy in learned:
         values = np.stack([np.interp(grid, steps, rewards) for steps, rewards in policy.curves])
         mean, lo, hi = bootstrap_ci(values, confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng)
@@ -439,8 +476,9 @@ def plot_figures(
                 marker="." if len(steps) < 3 else None,
             )
             ax.fill_between(steps, c["low"], c["high"], color=colors[policy_id], alpha=0.2)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("training episode reward")
+        ax.set_xlabel("environment steps" if cfg.curve_axis == "frames" else "seconds of training (one CPU thread)")
+        held_out = cfg.curve_key.startswith("eval/")
+        ax.set_ylabel("held-out episode reward" if held_out else "training episode reward")
         ax.set_title(f"(a) cumulative reward (mean, {cfg.confidence:.0%} bootstrap CI over seeds)", fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -518,6 +556,8 @@ def plot_figures(
     plt.close(fig)
     written.append(out_dir / "aggregates.png")
 
+    if cfg.plateau_window is not None:
+        written.append(plot_plateaus(learned, colors, cfg, out_dir / "plateaus.png"))
     trajectories = out_dir / "trajectories"
     trajectories.mkdir(exist_ok=True)
     for p in policies:
@@ -532,6 +572,54 @@ def plot_figures(
     return written
 
 
+def plot_plateaus(learned: list[Policy], colors: dict[str, Any], cfg: Fig2Config, path: Path) -> Path:
+    """Every run's evaluation curve, one panel per learning policy, its last two plateau windows
+    marked: the evidence that a run flattened (or that its budget ran out first)."""
+    import matplotlib.pyplot as plt
+
+    columns = min(4, len(learned))
+    rows = -(-len(learned) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.2 * rows), squeeze=False)
+    window = cfg.plateau_window or 1
+    for ax, policy in zip(axes.flat, learned):
+        for i, run in enumerate(policy.runs):
+            x, y = np.asarray(run["train_s"]), np.asarray(run["eval_reward"])
+            marker = "o" if run["stopped"] == "plateau" else "x"
+            shade = 0.35 + 0.65 * i / max(1, len(policy.runs) - 1)
+            ax.plot(x, y, color=colors[policy.id], alpha=shade, lw=1, label=f"s{run['seed']}: {run['stopped']}")
+            if len(y) >= 2 * window:
+                ax.plot(x[-window:], y[-window:], marker, color=colors[policy.id], alpha=shade, ms=4)
+                ax.plot(x[-2 * window : -window], y[-2 * window : -window], ".", color="k", ms=3)
+        reached = sum(run["stopped"] == "plateau" for run in policy.runs)
+        ax.set_title(f"{policy.label}: plateau on {reached}/{len(policy.runs)} runs", fontsize=9)
+        ax.set_xlabel("seconds of training", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(learned) :]:
+        ax.axis("off")
+    fig.suptitle(
+        f"{cfg.name}: held-out evaluation reward of every run; plateau = the mean of the last {window} evaluations "
+        f"(coloured) exceeds the mean of the {window} before (black) by < {cfg.plateau_tolerance:g}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plateau_summary(policy: Policy) -> dict[str, Any]:
+    return {
+        "runs_at_plateau": sum(run["stopped"] == "plateau" for run in policy.runs),
+        "runs": len(policy.runs),
+        "stopped": [run["stopped"] for run in policy.runs],
+        "train_s": [run["train_s"][-1] if run["train_s"] else None for run in policy.runs],
+        "updates": [run["updates"] for run in policy.runs],
+        "frames": [run["frames"] for run in policy.runs],
+        "eval_curves": [{"train_s": run["train_s"], "eval_reward": run["eval_reward"]} for run in policy.runs],
+    }
+
+
 def write_tables(
     policies: list[Policy],
     curves: dict[str, Any],
@@ -543,7 +631,7 @@ def write_tables(
     rows = []
     for policy_id, c in curves["policies"].items():
         for step, mean, lo, hi in zip(curves["steps"], c["mean"], c["low"], c["high"]):
-            rows.append(["fig2a", policy_id, CURVE_KEY, step, mean, lo, hi, c["runs"], ""])
+            rows.append(["fig2a", policy_id, cfg.curve_key, step, mean, lo, hi, c["runs"], ""])
     for p in policies:
         runs, episodes = p.scores[OBJECTIVE].shape
         for figure, key in (("fig2b", "data_bits"), ("fig2c", "energy_J"), ("fig2d", "fairness"), ("table", OBJECTIVE)):
@@ -582,6 +670,7 @@ def write_tables(
                 "seeds": p.seeds,
                 "per_run_mean": {key: p.scores[key].mean(axis=1).tolist() for key in p.scores},
                 "per_episode": {key: p.scores[key].tolist() for key in p.scores},
+                **({"training": plateau_summary(p)} if p.kind == "learning" else {}),
             }
             for p in policies
         },
@@ -623,10 +712,37 @@ def write_tables(
         "",
         "![aggregates](aggregates.png)",
         "",
+        *training_table(policies, cfg),
         "Trajectories (held-out episode 0): " + ", ".join(f"[{p.label}](trajectories/{p.id}.png)" for p in policies),
         "",
     ]
     (out_dir / "results.md").write_text("\n".join(lines))
+
+
+def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
+    """How long each learning policy trained and what stopped it, as results.md lines."""
+    lines = [
+        "What ended each run: `plateau` (the criterion of `plateau_window`), `max_wall_s` (the time budget) or "
+        "`total_frames`.",
+        "",
+        "| policy | runs at plateau | training s per run (mean, range) | updates per run (mean) | final evaluations (mean of last window) |",
+        "|---|---|---|---|---|",
+    ]
+    window = cfg.plateau_window or 1
+    for p in (p for p in policies if p.kind == "learning"):
+        summary = plateau_summary(p)
+        seconds = [s for s in summary["train_s"] if s is not None]
+        tails = [float(np.mean(run["eval_reward"][-window:])) for run in p.runs if run["eval_reward"]]
+        lines.append(
+            f"| {p.label} | {summary['runs_at_plateau']}/{summary['runs']} | "
+            + (f"{np.mean(seconds):.0f} ({min(seconds):.0f}–{max(seconds):.0f})" if seconds else "—")
+            + f" | {np.mean(summary['updates']):.0f} | "
+            + ", ".join(f"{t:+.0f}" for t in tails)
+            + " |"
+        )
+    if cfg.plateau_window is not None:
+        lines += ["", "![plateaus](plateaus.png)"]
+    return [*lines, ""]
 
 
 # ---------------------------------------------------------------------------- main

@@ -7,6 +7,7 @@ import csv
 import json
 import sys
 
+import numpy as np
 import pytest
 from conftest import REPO, run_cli
 from hydra import compose, initialize_config_dir
@@ -37,10 +38,10 @@ def compose_fig2(overrides: list[str]) -> Fig2Config:
     return config
 
 
-@pytest.mark.parametrize("profile", ["tiny", "quick", "full"])
+@pytest.mark.parametrize("profile", ["tiny", "quick", "full", "converged"])
 def test_every_profile_composes_and_plans_identical_budgets(profile, tmp_path):
     config = compose_fig2([f"profile={profile}"])
-    assert config.name == f"paper_fig2-{profile}"
+    assert config.name == f"paper_fig2-{profile}" + ("-paper" if profile == "converged" else "")
     runs = plan_runs(config, tmp_path)
     assert len(runs) == len(config.algorithms) * len(config.seeds)
     for run in runs:
@@ -52,6 +53,32 @@ def test_every_profile_composes_and_plans_identical_budgets(profile, tmp_path):
         by_name = {run.name: run.overrides for run in runs}
         assert {"algo=sac", "replay=prioritized"} <= set(by_name["sac_per_s0"])
         assert {"algo=sac", "model.actor=performer"} <= set(by_name["sac_performer_s0"])
+
+
+def test_the_converged_profile_stops_runs_at_a_plateau_or_budget_in_either_observation_mode(tmp_path):
+    for observation in ("paper", "rich"):
+        config = compose_fig2(["profile=converged", f"observation={observation}"])
+        assert config.name == f"paper_fig2-converged-{observation}" and config.eval_episodes >= 32
+        for run in plan_runs(config, tmp_path):
+            assert {f"env.observation={observation}", "regime=parallel", "train.max_wall_s=180.0"} <= set(run.overrides)
+            assert {"train.plateau_window=5", "train.plateau_tolerance=10.0"} <= set(run.overrides)
+    with pytest.raises(ValueError, match="observation='markov'"):
+        compose_fig2(["profile=converged", "observation=markov"])
+
+
+def test_learning_curves_hold_a_stopped_run_only_for_held_out_evaluations():
+    from experiments.paper_fig2 import Policy, learning_curves
+
+    short = (np.array([0.0, 10.0]), np.array([0.0, 10.0]))  # stopped at 10 s
+    long = (np.array([0.0, 20.0]), np.array([0.0, 40.0]))
+    policy = Policy("p", "P", "learning", {}, {}, [0, 1], [short, long])
+    rng = np.random.default_rng(0)
+    evaluations = learning_curves([policy], Fig2Config(curve_key="eval/episode_reward", curve_points=3), rng)
+    assert evaluations["steps"] == [0.0, 10.0, 20.0]  # to the longest run; the short one keeps its 10
+    assert evaluations["policies"]["p"]["mean"] == pytest.approx([0.0, 15.0, 25.0])
+    training = learning_curves([policy], Fig2Config(curve_points=3), rng)
+    assert training["steps"] == [0.0, 5.0, 10.0]  # training episodes: only the range both runs cover
+    assert training["policies"]["p"]["mean"] == pytest.approx([0.0, 7.5, 15.0])
 
 
 def test_a_typo_in_the_pipeline_config_fails_at_composition():
@@ -86,6 +113,12 @@ def test_tiny_profile_runs_end_to_end_and_reuses_its_runs(tmp_path):
         "sac",
     }
     assert set(results["probability_of_improvement"]) == set(policies) - {"sac_pp"}
+    # the plateau stop ended every run at its 2nd evaluation, and the pipeline says so
+    assert (out / "plateaus.png").exists()
+    for policy_id in ("sac_pp", "sac"):
+        training = policies[policy_id]["training"]
+        assert training["stopped"] == ["plateau", "plateau"] and training["runs_at_plateau"] == 2
+        assert [len(c["eval_reward"]) for c in training["eval_curves"]] == [2, 2]
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert {r["figure"] for r in rows} == {"fig2a", "fig2b", "fig2c", "fig2d", "table", "aggregates"}

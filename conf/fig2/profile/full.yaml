@@ -9,5 +9,5 @@ seeds: [0, 1, 2, 3, 4]
 total_frames: 200000
 device: auto
 eval_episodes: 32
-# The budget above is counted in per-frame batches; the paper's state, which Fig. 2 reproduces.
-train_overrides: [regime=per_frame, env.observation=paper]
+# The budget above is counted in per-frame batches (the default observation is the paper's state).
+train_overrides: [regime=per_frame]

@@ -10,5 +10,5 @@ name: paper_fig2-quick
 seeds: [0, 1, 2]
 total_frames: 6144
 eval_episodes: 16
-# The budget above is counted in per-frame batches; the paper's state, which Fig. 2 reproduces.
-train_overrides: [regime=per_frame, env.observation=paper]
+# The budget above is counted in per-frame batches (the default observation is the paper's state).
+train_overrides: [regime=per_frame]

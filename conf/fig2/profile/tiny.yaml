@@ -10,9 +10,14 @@ logger: none
 eval_episodes: 4
 curve_points: 10
 n_boot: 300
+# The converged profile's machinery: the plateau stop (any change is below 1e9, so a run stops at
+# its 2nd evaluation) and the held-out evaluation curve against seconds of training.
+plateau_window: 1
+plateau_tolerance: 1e9
+curve_key: eval/episode_reward
+curve_axis: train_s
 train_overrides:
   - regime=per_frame  # the budgets below are counted in per-frame batches
-  - env.observation=paper  # the paper's state, which Fig. 2 reproduces
   - env.n_sensors=4
   - env.horizon_slots=20
   - train.n_envs=4
