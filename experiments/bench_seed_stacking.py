@@ -26,7 +26,7 @@ from torch.func import functional_call, stack_module_state
 
 from uavbls.benchmarking import machine_info, write_json
 
-OBS_DIM, ACT_DIM, HIDDEN, BATCH = 146, 3, 256, 1024  # the rich observation of 20 sensors
+OBS_DIM, ACT_DIM, HIDDEN, BATCH = 412, 3, 256, 1024  # the rich observation of 20 sensors (4 frames)
 
 
 def mlp(inputs: int, outputs: int, layer_norm: bool) -> nn.Sequential:

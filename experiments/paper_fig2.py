@@ -504,7 +504,7 @@ def plot_figures(
     for i, key in enumerate(PANELS):
         bar_panel(fig.add_subplot(grid[i + 1]), key)
     fig.suptitle(
-        f"{cfg.name}: {cfg.total_frames} frames × {len(cfg.seeds)} seeds; bars: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}), "
+        f"{cfg.name}: {budget(cfg)} × {len(cfg.seeds)} seeds; bars: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}), "
         f"mean with {cfg.confidence:.0%} bootstrap CI over runs and episodes; grey = non-learning",
         fontsize=9,
     )
@@ -570,6 +570,18 @@ def plot_figures(
             )
         )
     return written
+
+
+def budget(cfg: Fig2Config) -> str:
+    """Each run's training budget, in words."""
+    limits = []
+    if cfg.max_wall_s is not None:
+        limits.append(f"{cfg.max_wall_s:g} s of training")
+    if cfg.plateau_window is not None:
+        limits.append(f"a plateau (window {cfg.plateau_window}, tolerance {cfg.plateau_tolerance:g})")
+    if cfg.total_frames < 10**9 or not limits:  # 10⁹ frames: a budget that the limits above end first
+        limits.insert(0, f"{cfg.total_frames} frames")
+    return limits[0] if len(limits) == 1 else "until " + " or ".join(limits)
 
 
 def plot_plateaus(learned: list[Policy], colors: dict[str, Any], cfg: Fig2Config, path: Path) -> Path:
@@ -688,7 +700,7 @@ def write_tables(
         f"# {cfg.name}: Fig. 2 of the paper, regenerated",
         "",
         f"Regenerate with `python -m experiments.paper_fig2 {extra['overrides']}`. "
-        f"Learning policies: {cfg.total_frames} training frames × seeds {list(cfg.seeds)}, checkpoint `{cfg.checkpoint}`. "
+        f"Learning policies: {budget(cfg)} × seeds {list(cfg.seeds)}, checkpoint `{cfg.checkpoint}`. "
         f"Every policy is evaluated on the same {cfg.eval_episodes} held-out episodes (episode seed {cfg.eval_seed}).",
         "",
         f"Cells: estimate [{cfg.confidence:.0%} percentile bootstrap interval]. Means per episode resample runs and then episodes within "

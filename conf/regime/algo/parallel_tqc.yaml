@@ -6,8 +6,10 @@
 # +41 within 240 s; with them it ended at +153 and SAC-PP at +179 against +154 (docs/algorithms.md).
 train:
   n_envs: 256
-  total_frames: 102_400  # about 11 minutes on 2 CPU cores: TorchRL's TQCLoss costs ≈ 0.8 s per update of 1024
-  eval_every_frames: 10_240  # ≈ 1 minute: its updates are slow
+  # about 5 minutes on one CPU core: 1600 updates of 1024 at ≈ 0.2 s (our fused quantile Huber loss;
+  # TorchRL's TQCLoss took 1.1 s per update, experiments/bench_tqc_loss.py)
+  total_frames: 204_800
+  eval_every_frames: 20_480
   checkpoint_every_frames: 262_144
 algo:
   frames_per_batch: 1024
