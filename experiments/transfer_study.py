@@ -29,6 +29,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 OBJECTIVE = "eval/episode_reward"
 TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set", "env.layout=resample"]
 
@@ -79,7 +81,11 @@ def main() -> None:
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/transfer_study"))
     parser.add_argument("--out", type=Path, default=Path("experiments/results/transfer_study.json"))
     parser.add_argument("--quick", action="store_true", help="a smoke run: tiny scenario and budget, one seed")
+    parser.add_argument("--report", action="store_true", help="only print the table and draw the figure of --out")
     args = parser.parse_args()
+    if args.report:
+        report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
+        return
     common = [f"algo={args.algo}"]
     if args.quick:
         args.train_n, args.eval_n, args.areas, args.seeds = [4, 6], [4, 6], [400.0, 500.0], [0]
@@ -123,23 +129,86 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1) + "\n")
     print(f"wrote {args.out}")
+    report(results, args.out.with_suffix(".png"))
+
+
+def interval(rows: list[dict[str, Any]], key: str = "per_episode") -> str:
+    """Mean over seeds and episodes with its 95 % interval (runs, then episodes resampled)."""
+    from uavbls.stats import hierarchical_bootstrap_ci
+
+    scores = [r[key] for r in rows if key in r]
+    if not scores:
+        return "—"
+    ci = hierarchical_bootstrap_ci(np.asarray(scores), rng=0)
+    return f"{ci.estimate:+.1f} [{ci.low:+.1f}, {ci.high:+.1f}]"
+
+
+def report(results: dict[str, Any], figure: Path) -> None:
+    """The study's table (printed, markdown) and its figure, from the JSON record."""
+    rows = results["rows"]
     print(
-        "| trained | eval N | area (m) | policy | trained at this N | on its training layout | Tour | Greedy P_max | random |"
+        "| trained | eval N | area (m) | policy (95 % CI over seeds and episodes) | trained at this N "
+        "| on its training layout | Tour | Greedy P_max | random |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    keys = sorted({(r["trained"], r["eval_n"], r["area_m"]) for r in results["rows"]})
+    keys = sorted({(r["trained"], r["eval_n"], r["area_m"]) for r in rows})
     for trained, n, side in keys:
-        rows = [r for r in results["rows"] if (r["trained"], r["eval_n"], r["area_m"]) == (trained, n, side)]
+        mine = [r for r in rows if (r["trained"], r["eval_n"], r["area_m"]) == (trained, n, side)]
 
-        def mean(key: str, rows: list[dict[str, Any]] = rows) -> str:
-            values = [r[key] for r in rows if key in r]
+        def mean(key: str, mine: list[dict[str, Any]] = mine) -> str:
+            values = [r[key] for r in mine if key in r]
             return f"{statistics.mean(values):+.1f}" if values else "—"
 
         print(
-            f"| {trained} | {n} | {side:.0f} | {mean('policy')} | {mean('trained_at_this_n')} "
-            f"| {mean('on_its_training_layout')} "
-            f"| {mean('tour')} | {mean('greedy_full')} | {mean('random')} |"
+            f"| {trained} | {n} | {side:.0f} | {interval(mine)} | {mean('trained_at_this_n')} "
+            f"| {mean('on_its_training_layout')} | {mean('tour')} | {mean('greedy_full')} | {mean('random')} |"
         )
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    token_rows = [r for r in rows if r["trained"].startswith("tokens")]
+    areas = sorted({r["area_m"] for r in token_rows})
+    fig, axes = plt.subplots(1, len(areas), figsize=(5.2 * len(areas), 4), squeeze=False, sharey=True)
+    for ax, side in zip(axes[0], areas):
+        at = [r for r in token_rows if r["area_m"] == side]
+        ns = sorted({r["eval_n"] for r in at})
+
+        def series(key: str, at: list[dict[str, Any]] = at, ns: list[int] = ns) -> list[float]:
+            return [
+                statistics.mean(r[key] for r in at if r["eval_n"] == n and key in r)
+                if any(key in r for r in at if r["eval_n"] == n)
+                else np.nan
+                for n in ns
+            ]
+
+        policy = series("policy")
+        spread = [[r["policy"] for r in at if r["eval_n"] == n] for n in ns]
+        ax.errorbar(
+            ns,
+            policy,
+            yerr=[[p - min(v) for p, v in zip(policy, spread)], [max(v) - p for p, v in zip(policy, spread)]],
+            marker="o",
+            capsize=3,
+            label=f"{at[0]['trained']} (mean, range over seeds)",
+        )
+        ax.plot(ns, series("trained_at_this_n"), "s--", label="trained at this N")
+        for key, label, style in (
+            ("tour", "Tour", "k-"),
+            ("greedy_full", "Greedy (P_max)", "k:"),
+            ("random", "random", "k-."),
+        ):
+            ax.plot(ns, series(key), style, lw=1, label=label)
+        ax.set_title(f"area {side:.0f} m × {side:.0f} m, new layouts", fontsize=9)
+        ax.set_xlabel("sensors N at evaluation")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("held-out episode reward")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(figure, dpi=120)
+    plt.close(fig)
+    print(f"wrote {figure}")
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ def critics(agent) -> list[torch.nn.Module]:
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))
 @pytest.mark.parametrize("n_sensors", [3, 7])
 def test_every_algorithm_trains_in_token_mode_with_gradients_reaching_every_network(compose_config, algo, n_sensors):
-    config, env, agent = build(compose_config, algo, n_sensors)
+    config, env, agent = build(compose_config, algo, n_sensors, "env.layout=resample")
     before = {name: p.detach().clone() for name, p in agent.loss_module.named_parameters()}
     collector = make_collector(config, env, agent, torch.device("cpu"))
     losses = {}
@@ -122,3 +122,42 @@ def test_a_token_policy_evaluates_at_another_number_of_sensors_and_a_flat_one_is
     assert message.startswith("Cannot evaluate:") and "env.n_sensors=7" in message and "model.actor=mlp" in message
     assert "Traceback" not in refused.stderr
     assert not list(flat.glob("evaluation_*"))
+
+
+def test_evaluation_layouts_are_never_training_layouts_and_repeat_for_one_seed(compose_config):
+    """On env.layout=resample every episode draws its map from the env's seeded stream; training
+    seeds the stream with seed, evaluation with seed + eval.seed_offset (uavbls.train)."""
+    from uavbls.envs import unwrap
+
+    config, env, _ = build(compose_config, "sac", 5, "env.layout=resample")
+    base = unwrap(env)
+
+    def layouts(seed: int, episodes: int = 6) -> list[torch.Tensor]:
+        env.set_seed(seed)
+        maps = []
+        for _ in range(episodes):
+            env.reset()
+            maps += list(base.sensor_xy_m.clone())  # one map per batch row
+        return maps
+
+    training = layouts(config.seed)
+    evaluation = layouts(config.seed + config.eval.seed_offset)
+    assert len({tuple(m.flatten().tolist()) for m in training}) == len(training)  # a fresh map each time
+    assert not any(torch.equal(a, b) for a in training for b in evaluation)
+    assert all(torch.equal(a, b) for a, b in zip(evaluation, layouts(config.seed + config.eval.seed_offset)))
+
+
+@pytest.mark.slow
+def test_the_transfer_study_trains_evaluates_and_reports(tmp_path):
+    out = tmp_path / "transfer.json"
+    args = ["--quick", "--parallel", "1", "--work-dir", str(tmp_path / "runs"), "--out", str(out)]
+    result = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = json.loads(out.read_text())["rows"]
+    token_rows = [r for r in rows if r["trained"] == "tokens_n4"]
+    assert {(r["eval_n"], r["area_m"]) for r in token_rows} == {(4, 400.0), (4, 500.0), (6, 400.0), (6, 500.0)}
+    assert all(len(r["per_episode"]) == 2 and {"tour", "greedy_full", "random"} <= set(r) for r in rows)
+    assert [r["trained_at_this_n"] is not None for r in token_rows if r["area_m"] == 400.0] == [True, True]
+    flat = [r for r in rows if r["trained"] == "flat_fixed"]
+    assert len(flat) == 1 and "on_its_training_layout" in flat[0]
+    assert out.with_suffix(".png").exists() and "| tokens_n4 | 6 | 500 |" in result.stdout
