@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -62,6 +64,13 @@ def evaluate(run_dir: str, env_overrides: dict[str, Any], episodes: int) -> dict
         "per_episode": result["per_episode"]["episode_reward"],
         **references,
     }
+
+
+def commit() -> str:
+    """The checkout's commit, with a mark when it has uncommitted changes."""
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+    return head + ("+changes" if dirty.stdout.strip() else "")
 
 
 def area_overrides(side_m: float) -> dict[str, Any]:
@@ -107,7 +116,8 @@ def main() -> None:
         }
         folders = {name: future.result() for name, future in futures.items()}
     results: dict[str, Any] = {
-        "command": "python -m experiments.transfer_study " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
+        "command": " ".join(["python -m experiments.transfer_study", *sys.argv[1:]]),
+        "commit": commit(),
         "train_s": time.time() - start,
         "rows": [],
     }
