@@ -725,10 +725,97 @@ def write_tables(
         "![aggregates](aggregates.png)",
         "",
         *training_table(policies, cfg),
+        "The paper's claims about Fig. 2, checked on these numbers:",
+        "",
+        *claims_table(extra["claims"]),
         "Trajectories (held-out episode 0): " + ", ".join(f"[{p.label}](trajectories/{p.id}.png)" for p in policies),
         "",
     ]
     (out_dir / "results.md").write_text("\n".join(lines))
+
+
+# The paper's claims about Fig. 2 (section IV), each checked on the per-episode means of the
+# learning policies; a claim whose policies were not trained is reported as not checked.
+ENERGY_COMPARABLE = 0.05  # "comparable energy": within 5 % of each other's mean
+
+
+def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each claim of the paper about Fig. 2: what was measured here and whether it holds."""
+    learned = {p.id: p for p in policies if p.kind == "learning"}
+    means = {pid: {k: stats["means"][pid][k]["estimate"] for k in (OBJECTIVE, *PANELS)} for pid in learned}
+
+    def ranked(key: str, reverse: bool = True) -> list[str]:
+        return sorted(means, key=lambda pid: means[pid][key], reverse=reverse)
+
+    def label(pid: str) -> str:
+        return learned[pid].label
+
+    claims: list[dict[str, Any]] = []
+
+    def claim(text: str, needs: set[str], check) -> None:
+        if not needs <= set(learned):
+            claims.append(
+                {"claim": text, "holds": None, "measured": f"not checked: {sorted(needs - set(learned))} not trained"}
+            )
+            return
+        holds, measured = check()
+        claims.append({"claim": text, "holds": bool(holds), "measured": measured})
+
+    for key, what in ((OBJECTIVE, "episode reward"), ("data_bits", "data collected"), ("fairness", "fairness")):
+        scale, unit = (1e-6, " Mbit") if key == "data_bits" else (1.0, "")
+
+        def highest(key: str = key, scale: float = scale, unit: str = unit) -> tuple[bool, str]:
+            order = ranked(key)
+            return order[0] == "sac_pp", ", ".join(f"{label(pid)} {means[pid][key] * scale:.2f}{unit}" for pid in order)
+
+        claim(f"SAC-PP has the highest {what} of the learning policies", {"sac_pp"}, highest)
+
+    def comparable_energy() -> tuple[bool, str]:
+        mine = means["sac_pp"]["energy_J"]
+        gaps = {pid: means[pid]["energy_J"] / mine - 1 for pid in ("sac", "tqc")}
+        return all(abs(g) <= ENERGY_COMPARABLE for g in gaps.values()), ", ".join(
+            f"{label(pid)} {g:+.1%} against SAC-PP's {mine / 1e3:.2f} kJ" for pid, g in gaps.items()
+        )
+
+    claim(
+        f"SAC-PP's energy is comparable to SAC's and TQC's (within {ENERGY_COMPARABLE:.0%})",
+        {"sac_pp", "sac", "tqc"},
+        comparable_energy,
+    )
+
+    def ppo_lowest_energy() -> tuple[bool, str]:
+        order = ranked("energy_J", reverse=False)
+        return order[0] == "ppo", ", ".join(f"{label(pid)} {means[pid]['energy_J'] / 1e3:.2f} kJ" for pid in order)
+
+    claim("PPO uses the least UAV energy", {"ppo"}, ppo_lowest_energy)
+
+    def td3_ppo_weakest() -> tuple[bool, str]:
+        order = ranked(OBJECTIVE, reverse=False)
+        return set(order[:2]) == {"td3", "ppo"}, "lowest two rewards: " + ", ".join(
+            f"{label(pid)} {means[pid][OBJECTIVE]:.1f}" for pid in order[:2]
+        )
+
+    claim("TD3 and PPO are the two weakest learners (lowest reward)", {"td3", "ppo"}, td3_ppo_weakest)
+    for part, pid in (("PER", "sac_per"), ("the Performer", "sac_performer")):
+
+        def helps(pid: str = pid) -> tuple[bool, str]:
+            poi = stats["probability_of_improvement"].get(pid)
+            gain = means[pid][OBJECTIVE] - means["sac"][OBJECTIVE]
+            text = f"{label(pid)} {means[pid][OBJECTIVE]:.1f} against SAC {means['sac'][OBJECTIVE]:.1f} ({gain:+.1f})"
+            if poi:
+                text += f"; P(SAC-PP > {label(pid)}) {poi['estimate']:.2f} [{poi['low']:.2f}, {poi['high']:.2f}]"
+            return gain > 0, text
+
+        claim(f"{part} alone improves SAC (SAC + it above SAC)", {pid, "sac", "sac_pp"}, helps)
+    return claims
+
+
+def claims_table(claims: list[dict[str, Any]]) -> list[str]:
+    lines = ["| the paper says | here | measured (means over runs and episodes) |", "|---|---|---|"]
+    for c in claims:
+        verdict = {True: "holds", False: "does not hold", None: "not checked"}[c["holds"]]
+        lines.append(f"| {c['claim']} | {verdict} | {c['measured']} |")
+    return [*lines, ""]
 
 
 def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
@@ -795,7 +882,8 @@ def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, An
         for name, t in [(run.name, training[run.name])]
     }
     figures = plot_figures(policies, curves, stats, cfg, out_dir)
-    write_tables(policies, curves, stats, cfg, out_dir, {"overrides": overrides, "timings": timings})
+    claims = paper_claims(policies, stats)
+    write_tables(policies, curves, stats, cfg, out_dir, {"overrides": overrides, "timings": timings, "claims": claims})
     log.info(
         "wrote %s, results.csv, results.json, results.md and %d figures in %.0f s",
         out_dir,

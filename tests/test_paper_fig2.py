@@ -137,3 +137,28 @@ def test_tiny_profile_runs_end_to_end_and_reuses_its_runs(tmp_path):
     changed = plan_runs(compose_fig2([*args, "total_frames=512"]), out)[0]
     with pytest.raises(RuntimeError, match="other settings"):
         check_settings(changed)
+
+
+def test_the_paper_claims_are_checked_against_the_means():
+    from experiments.paper_fig2 import Policy, paper_claims
+
+    # reward, data [bit], energy [J], fairness per learning policy, chosen so that the answers are known
+    table = {
+        "sac_pp": (300, 4e8, 30_000, 0.8),
+        "sac_per": (250, 3e8, 30_500, 0.7),
+        "sac_performer": (150, 3e8, 30_000, 0.9),  # the fairest: SAC-PP is not
+        "sac": (200, 2e8, 31_000, 0.6),
+        "tqc": (100, 2e8, 34_000, 0.6),  # 13 % above SAC-PP's energy: not comparable
+        "td3": (50, 1e8, 25_000, 0.5),  # less energy than PPO
+        "ppo": (-10, 1e8, 26_000, 0.5),
+    }
+    keys = ("episode_reward", "data_bits", "energy_J", "fairness")
+    policies = [Policy(pid, pid.upper(), "learning", {}, {}, [0]) for pid in table]
+    stats = {
+        "means": {pid: {k: {"estimate": v} for k, v in zip(keys, values)} for pid, values in table.items()},
+        "probability_of_improvement": {},
+    }
+    verdicts = [c["holds"] for c in paper_claims(policies, stats)]
+    # highest reward, data, fairness; energy comparable; PPO least energy; TD3+PPO weakest; PER, Performer
+    assert verdicts == [True, True, False, False, False, True, True, False]
+    assert all(c["holds"] is None for c in paper_claims(policies[:1], stats)[3:])  # not trained: not checked
