@@ -227,7 +227,8 @@ def train(run: Run, cfg: Fig2Config, out_dir: Path) -> dict[str, Any]:
         check_settings(run)
         log.info("reusing %s (eval_summary.json exists)", run.name)
         return {"trained": False}
-    if has_checkpoint(run.run_dir / "checkpoints"):
+    # A run with a time budget trains again from the start: a resumed one would get its budget anew.
+    if has_checkpoint(run.run_dir / "checkpoints") and cfg.max_wall_s is None:
         check_settings(run)
         log.info("resuming the unfinished run %s", run.name)
         shutil.rmtree(run.run_dir / "evaluation", ignore_errors=True)  # it evaluated an older checkpoint
@@ -761,14 +762,22 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str
         holds, measured = check()
         claims.append({"claim": text, "holds": bool(holds), "measured": measured})
 
+    def interval(pid: str, key: str) -> tuple[float, float]:
+        m = stats["means"][pid][key]
+        return m.get("low", m["estimate"]), m.get("high", m["estimate"])
+
     for key, what in ((OBJECTIVE, "episode reward"), ("data_bits", "data collected"), ("fairness", "fairness")):
         scale, unit = (1e-6, " Mbit") if key == "data_bits" else (1.0, "")
 
         def highest(key: str = key, scale: float = scale, unit: str = unit) -> tuple[bool, str]:
             order = ranked(key)
-            return order[0] == "sac_pp", ", ".join(f"{label(pid)} {means[pid][key] * scale:.2f}{unit}" for pid in order)
+            text = ", ".join(f"{label(pid)} {means[pid][key] * scale:.2f}{unit}" for pid in order)
+            first, second = order[0], order[1]
+            if interval(first, key)[0] <= interval(second, key)[1]:
+                text += f" ({label(first)}'s and {label(second)}'s 95 % intervals overlap)"
+            return first == "sac_pp", text
 
-        claim(f"SAC-PP has the highest {what} of the learning policies", {"sac_pp"}, highest)
+        claim(f"SAC-PP has the highest {what} of the learning policies", {"sac_pp", "sac"}, highest)
 
     def comparable_energy() -> tuple[bool, str]:
         mine = means["sac_pp"]["energy_J"]
@@ -799,14 +808,16 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str
     for part, pid in (("PER", "sac_per"), ("the Performer", "sac_performer")):
 
         def helps(pid: str = pid) -> tuple[bool, str]:
-            poi = stats["probability_of_improvement"].get(pid)
             gain = means[pid][OBJECTIVE] - means["sac"][OBJECTIVE]
             text = f"{label(pid)} {means[pid][OBJECTIVE]:.1f} against SAC {means['sac'][OBJECTIVE]:.1f} ({gain:+.1f})"
-            if poi:
-                text += f"; P(SAC-PP > {label(pid)}) {poi['estimate']:.2f} [{poi['low']:.2f}, {poi['high']:.2f}]"
+            if (
+                interval(pid, OBJECTIVE)[0] <= interval("sac", OBJECTIVE)[1]
+                and interval("sac", OBJECTIVE)[0] <= interval(pid, OBJECTIVE)[1]
+            ):
+                text += "; the 95 % intervals overlap"
             return gain > 0, text
 
-        claim(f"{part} alone improves SAC (SAC + it above SAC)", {pid, "sac", "sac_pp"}, helps)
+        claim(f"{part} alone improves SAC (SAC + it above SAC)", {pid, "sac"}, helps)
     return claims
 
 

@@ -168,3 +168,22 @@ def test_the_summary_says_what_ended_training(compose_config, tmp_path, extra, s
     result = Training(cfg, tmp_path).run()
     assert (result["stopped"], result["frames"]) == (stopped, frames)
     assert json.loads((tmp_path / "eval_summary.json").read_text())["stopped"] == stopped
+
+
+def test_resuming_a_run_that_stopped_at_its_plateau_only_evaluates(compose_config, tmp_path):
+    from uavbls.train import Training
+
+    cfg = compose_config(
+        [
+            *tiny_overrides("sac"),
+            "train.total_frames=100000",
+            "train.eval_every_frames=64",
+            "train.plots=false",
+            "train.plateau_window=1",
+            "train.plateau_tolerance=1e9",
+        ]
+    )
+    assert Training(cfg, tmp_path).run()["frames"] == 128
+    (tmp_path / "eval_summary.json").unlink()  # died before the final evaluation was written
+    resumed = Training(cfg, tmp_path, resume=True).run()
+    assert (resumed["frames"], resumed["stopped"]) == (128, "plateau")

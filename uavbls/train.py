@@ -244,6 +244,7 @@ class Training:
             assert isinstance(self.agent, OffPolicyAlgorithm)
             load_replay(self.replay_buffer, state["folder"] / "replay", stored=self.agent.stored)
         self.best_objective, self.logger_run_id = state["best_objective"], state["logger_run_id"]
+        self.stopped = state.get("stopped", "total_frames")
         if self.logger_run_id is not None and not re.fullmatch(r"[A-Za-z0-9_-]{1,128}", str(self.logger_run_id)):
             raise CheckpointError(f"{path} holds an invalid wandb run id {self.logger_run_id!r}")
         try:
@@ -268,6 +269,7 @@ class Training:
                 "config_yaml": self.config_yaml,
                 "eval_objective": objective,
                 "best_objective": self.best_objective,
+                "stopped": self.stopped,
                 "rng": rng_state(unwrap(self.env).generator),
                 "logger_run_id": self.logger.run_id,
             },
@@ -322,8 +324,10 @@ class Training:
             file=sys.stdout,
         )
         try:
-            # A resumed run whose training had already finished goes straight to its final evaluation.
-            for batch in self.collector if agent.frames < self.total_frames else []:
+            # A resumed run whose training had already finished (its frames, or a plateau) goes
+            # straight to its final evaluation.
+            finished_before = agent.frames >= self.total_frames or self.stopped == "plateau"
+            for batch in self.collector if not finished_before else []:
                 learn_metrics = agent.learn(batch)
                 done = batch["next", "done"].squeeze(-1)
                 metrics = {f"train/{key}": value.item() for key, value in learn_metrics.items()}

@@ -49,8 +49,10 @@ class QuantileHuberLoss(torch.autograd.Function):
     against every target atom, per critic and sample, and the mean |TD error|, with its gradient
     computed in the same pass over batch chunks. TorchRL's ``TQCLoss`` builds the full
     critics × batch × quantiles × atoms tensor a dozen times over (14.7 M elements at batch 1024)
-    and lets autograd keep them all; this is the same arithmetic, ≈ 10× faster on one CPU thread
-    (experiments/profile_update.py), and equal to it to float rounding (tests/test_algos.py)."""
+    and lets autograd keep them all; this is the same arithmetic, 6.9× faster for the critic loss and
+    5.4× for the whole update at batch 1024 on one CPU thread (experiments/bench_tqc_loss.py), and
+    equal to it to float rounding (tests/test_algorithms.py). On a GPU, where memory traffic is
+    cheap and every kernel launch costs, it runs as one chunk."""
 
     @staticmethod
     def forward(ctx, quantiles: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -64,7 +66,7 @@ class QuantileHuberLoss(torch.autograd.Function):
         grad_quantiles = quantiles.new_empty(critics, batch, n_quantiles)
         grad_target = quantiles.new_empty(critics, batch, n_atoms) if ctx.needs_input_grad[1] else None
         quantiles, target = quantiles.detach(), target.detach()
-        chunk = max(1, CHUNK_ELEMENTS // (critics * n_quantiles * n_atoms))
+        chunk = batch if quantiles.is_cuda else max(1, CHUNK_ELEMENTS // (critics * n_quantiles * n_atoms))
         for start in range(0, batch, chunk):
             rows = slice(start, start + chunk)
             delta = target[rows].unsqueeze(0).unsqueeze(-2) - quantiles[:, rows].unsqueeze(-1)
@@ -100,7 +102,7 @@ class FusedTQCLoss(TQCLoss):
         critic_input = tensordict.select(*self.qvalue_network.in_keys, strict=False)
         critic_output = self._vmap_qnetworkN0(critic_input, self.qvalue_network_params)
         quantiles = critic_output.get(self.tensor_keys.state_action_value)
-        if quantiles.ndim != 3 or target_quantiles.ndim != 2:
+        if quantiles.ndim != 3 or target_quantiles.ndim != 2 or target_quantiles.shape[0] != quantiles.shape[1]:
             raise RuntimeError(
                 "FusedTQCLoss expects critic quantiles [critics, batch, quantiles] and target atoms "
                 f"[batch, atoms], got {tuple(quantiles.shape)} and {tuple(target_quantiles.shape)}"
