@@ -108,7 +108,7 @@ def main() -> None:
         for n in args.train_n:
             runs[f"tokens_n{n}/s{seed}"] = ([*common, *TOKENS, f"env.n_sensors={n}"], seed)
         runs[f"flat_fixed/s{seed}"] = ([*common, f"env.n_sensors={source}"], seed)
-    start = time.time()
+    start, trained_at = time.time(), commit()
     with ProcessPoolExecutor(args.parallel, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
         futures = {
             name: pool.submit(train, args.work_dir / name.replace("/", "_"), overrides, seed, args.budget_s)
@@ -117,7 +117,7 @@ def main() -> None:
         folders = {name: future.result() for name, future in futures.items()}
     results: dict[str, Any] = {
         "command": " ".join(["python -m experiments.transfer_study", *sys.argv[1:]]),
-        "commit": commit(),
+        "commit": trained_at,
         "train_s": time.time() - start,
         "rows": [],
     }

@@ -275,13 +275,14 @@ def test_fused_tqc_critic_loss_equals_torchrl_tqc_loss(compose_config, monkeypat
     from uavbls.algos import tqc
     from uavbls.algos.tqc import FusedTQCLoss
 
-    monkeypatch.setattr(tqc, "CHUNK_ELEMENTS", 3000)  # one sample per chunk
-
     replay = "replay=prioritized" if prioritized else "replay=uniform"
     config, _, env, agent = build(compose_config, "tqc", replay, "algo.init_random_frames=1000000")
     collect(config, env, agent, batches=3)
     loss = agent.loss_module
     assert isinstance(loss, FusedTQCLoss)
+    algo = config.algo
+    per_sample = algo.num_qvalue_nets**2 * algo.n_quantiles * (algo.n_quantiles - algo.top_quantiles_to_drop_per_net)
+    monkeypatch.setattr(tqc, "CHUNK_ELEMENTS", 3 * per_sample)  # 3 samples per chunk: batch 32 ends in a short one
     sample = agent.buffer.sample().apply(lambda x: x.double() if x.is_floating_point() else x)
     loss.double()
     results = []
