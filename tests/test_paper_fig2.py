@@ -162,3 +162,23 @@ def test_the_paper_claims_are_checked_against_the_means():
     # highest reward, data, fairness; energy comparable; PPO least energy; TD3+PPO weakest; PER, Performer
     assert verdicts == [True, True, False, False, False, True, True, False]
     assert all(c["holds"] is None for c in paper_claims(policies[:1], stats)[3:])  # not trained: not checked
+
+
+@pytest.mark.parametrize(("max_wall_s", "resumed"), [(None, True), (180.0, False)])
+def test_an_interrupted_run_resumes_unless_it_has_a_time_budget(tmp_path, monkeypatch, max_wall_s, resumed):
+    """A resumed run with a time budget would get the whole budget again, so it trains anew."""
+    import experiments.paper_fig2 as fig2
+    from uavbls.checkpoint import manifest_path
+
+    config = compose_fig2(["profile=tiny", f"max_wall_s={max_wall_s if max_wall_s else 'null'}"])
+    run = plan_runs(config, tmp_path)[0]
+    manifest = manifest_path(run.run_dir / "checkpoints", "latest")
+    manifest.parent.mkdir(parents=True)
+    manifest.write_text("{}")  # an interrupted run: a checkpoint, no eval_summary.json
+    OmegaConf.save(OmegaConf.create(run.overrides), run.run_dir / "overrides.yaml")
+    calls = []
+    monkeypatch.setattr(fig2, "run_cli", lambda module, args, cfg, log_path: calls.append(args) or 1.0)
+    result = fig2.train(run, config, tmp_path)
+    assert result.get("resumed", False) is resumed
+    assert (f"resume={run.run_dir}" in calls[0]) is resumed and len(calls) == 1
+    assert run.run_dir.exists() is resumed  # a retrained run starts from an empty folder
