@@ -108,7 +108,10 @@ def test_plateau_is_a_rise_between_the_last_two_windows_below_the_tolerance():
     rising = [0, 10, 20, 30, 40, 50]  # windows of 3: means 10 and 40, a rise of 30
     assert not plateau_reached(rising, window=3, tolerance=30)
     assert plateau_reached(rising, window=3, tolerance=30.001)
-    assert plateau_reached([5, 9, 7, 1], window=2, tolerance=0.5)  # a fall: means 7 then 4
+    assert plateau_reached([5, 9, 7, 6], window=2, tolerance=0.6)  # a fall: means 7 then 6.5, spread 0.5
+    assert not plateau_reached([5, 9, 7, 1], window=2, tolerance=0.5)  # a fall, but 7 and 1 are 3 apart
+    swinging = [20, 22, 18, 20, -100, 140]  # means 20 and 20, but the last window swings by ±120
+    assert plateau_reached(swinging[:4], window=2, tolerance=5) and not plateau_reached(swinging, window=2, tolerance=5)
     assert not plateau_reached([1, 1, 1], window=2, tolerance=100)  # too short for two windows
     assert plateau_reached([-100, 3, 3, 3, 3], window=2, tolerance=1e-9)  # only the last 2·window count
     with pytest.raises(ValueError, match="window=0"):

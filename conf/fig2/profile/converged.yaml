@@ -7,7 +7,8 @@
 # Plateau criterion (uavbls.stats.plateau_reached, every run's own evaluations on its 16 held-out
 # episodes, about every 10–20 s of training): the mean of the last 5 evaluations exceeds the mean
 # of the 5 before them by less than 10 reward units (3 % of the Tour–random gap of ≈ 330): more
-# training no longer raises it. A fall stops a run too; it is evaluated as it is and plateaus.png
+# training no longer raises it, and the last 5 lie within a standard deviation of 10 (a curve that
+# swings is not flat on average). A fall stops a run too; it is evaluated as it is and plateaus.png
 # shows its curve.
 # Budget: at most 180 s of training per run (evaluations excluded), two runs at a time with one
 # thread each: ≤ 60 minutes per observation mode on the project's 2-core CPU. A run that reaches
