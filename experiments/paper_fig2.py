@@ -612,7 +612,8 @@ def plot_plateaus(learned: list[Policy], colors: dict[str, Any], cfg: Fig2Config
         ax.axis("off")
     fig.suptitle(
         f"{cfg.name}: held-out evaluation reward of every run; plateau = the mean of the last {window} evaluations "
-        f"(coloured) exceeds the mean of the {window} before (black) by < {cfg.plateau_tolerance:g}",
+        f"(coloured) exceeds the mean of the {window} before (black) by < {cfg.plateau_tolerance:g}, and their "
+        f"standard deviation is < {cfg.plateau_tolerance:g}",
         fontsize=9,
     )
     fig.tight_layout()
