@@ -150,7 +150,7 @@ def test_evaluation_layouts_are_never_training_layouts_and_repeat_for_one_seed(c
 @pytest.mark.slow
 def test_the_transfer_study_trains_evaluates_and_reports(tmp_path):
     out = tmp_path / "transfer.json"
-    args = ["--quick", "--parallel", "1", "--work-dir", str(tmp_path / "runs"), "--out", str(out)]
+    args = ["--quick", "--parallel", "2", "--work-dir", str(tmp_path / "runs"), "--out", str(out)]
     result = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     rows = json.loads(out.read_text())["rows"]
