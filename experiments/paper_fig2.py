@@ -763,9 +763,13 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str
         holds, measured = check()
         claims.append({"claim": text, "holds": bool(holds), "measured": measured})
 
-    def interval(pid: str, key: str) -> tuple[float, float]:
-        m = stats["means"][pid][key]
-        return m.get("low", m["estimate"]), m.get("high", m["estimate"])
+    def overlap(a: str, b: str, key: str) -> bool:
+        """Whether the 95 % intervals of a's and b's means of ``key`` overlap."""
+        (a_low, a_high), (b_low, b_high) = (
+            (m.get("low", m["estimate"]), m.get("high", m["estimate"]))
+            for m in (stats["means"][a][key], stats["means"][b][key])
+        )
+        return a_low <= b_high and b_low <= a_high
 
     for key, what in ((OBJECTIVE, "episode reward"), ("data_bits", "data collected"), ("fairness", "fairness")):
         scale, unit = (1e-6, " Mbit") if key == "data_bits" else (1.0, "")
@@ -774,7 +778,7 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str
             order = ranked(key)
             text = ", ".join(f"{label(pid)} {means[pid][key] * scale:.2f}{unit}" for pid in order)
             first, second = order[0], order[1]
-            if interval(first, key)[0] <= interval(second, key)[1]:
+            if overlap(first, second, key):
                 text += f" ({label(first)}'s and {label(second)}'s 95 % intervals overlap)"
             return first == "sac_pp", text
 
@@ -811,10 +815,7 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str
         def helps(pid: str = pid) -> tuple[bool, str]:
             gain = means[pid][OBJECTIVE] - means["sac"][OBJECTIVE]
             text = f"{label(pid)} {means[pid][OBJECTIVE]:.1f} against SAC {means['sac'][OBJECTIVE]:.1f} ({gain:+.1f})"
-            if (
-                interval(pid, OBJECTIVE)[0] <= interval("sac", OBJECTIVE)[1]
-                and interval("sac", OBJECTIVE)[0] <= interval(pid, OBJECTIVE)[1]
-            ):
+            if overlap(pid, "sac", OBJECTIVE):
                 text += "; the 95 % intervals overlap"
             return gain > 0, text
 

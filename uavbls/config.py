@@ -161,7 +161,8 @@ class TrainConfig:
     max_wall_s: float | None = None
     # Stop once the evaluation reward has flattened (uavbls.stats.plateau_reached): the mean of the
     # last plateau_window evaluations exceeds the mean of the plateau_window before them by less
-    # than plateau_tolerance (reward units). null: never; train to total_frames or max_wall_s.
+    # than plateau_tolerance (reward units), and their standard deviation is below it too.
+    # null: never; train to total_frames or max_wall_s.
     plateau_window: int | None = None
     plateau_tolerance: float = 10.0
     progress: bool = True  # tqdm progress bar
