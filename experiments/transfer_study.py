@@ -3,19 +3,21 @@ evaluated at other numbers of sensors and area sizes, next to the Tour, Greedy a
 a policy trained at that number; and a fixed-layout policy on new layouts (how much a one-map
 policy overfits).
 
-``python -m experiments.transfer_study [--algo sac_pp] [--budget-s 240] [--seeds 0 1] [--parallel 2]``
+``python -m experiments.transfer_study [--algo sac_pp] [--budget-s 600] [--seeds 0 1] [--parallel 2]``
 
 Training (each a fresh process through ``uavbls.train.Training``, ``train.max_wall_s`` = budget,
 one torch thread, ``--parallel`` at once, run folders kept under ``--work-dir`` so a restarted
 study reuses finished runs):
 - ``tokens_n<N>``: ``model.actor=performer model.tokens=sensors model.critic=set env.layout=resample``
-  at ``env.n_sensors=N`` for N in ``--train-n`` (the first is the transfer source, by default 20);
+  at ``env.n_sensors=N`` for N in ``--train-n`` (the first is the transfer source, by default 20),
+  with batches of 256 (``TOKEN_UPDATES``);
 - ``flat_fixed``: the default flat policy on the default fixed layout, at the source N.
 Evaluation (``uavbls.evaluate.evaluate_run``, the CLI's code, on held-out episode seeds, so on
 layouts never seen in training): every token policy of the source N at each ``--eval-n`` and
 ``--areas`` (square side, m) on resampled layouts; each ``tokens_n<N>`` at its own N; the flat
 policy on resampled layouts of its N and area. The references come from each evaluation's own
-report, on the same episodes. Prints a table, writes JSON (rewritten after every step).
+report, on the same episodes. Prints the training runs' frames and updates and the transfer
+table, writes JSON.
 """
 
 from __future__ import annotations
@@ -35,6 +37,10 @@ import numpy as np
 
 OBJECTIVE = "eval/episode_reward"
 TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set", "env.layout=resample"]
+# A token update costs about the same per sample at any batch (≈ 3500 samples/s at N = 20 on one
+# thread, docs/generalisation.md), so batches of 256 give 4× the updates of the regime's 1024;
+# 32 updates per 1024 frames keep its replay ratio (each transition sampled ≈ 8 times).
+TOKEN_UPDATES = ["algo.batch_size=256", "algo.utd_ratio=0.03125"]
 
 
 def train(run_dir: Path, overrides: list[str], seed: int, budget_s: float) -> str:
@@ -66,6 +72,19 @@ def evaluate(run_dir: str, env_overrides: dict[str, Any], episodes: int) -> dict
     }
 
 
+def training_record(run_dir: Path) -> dict[str, Any]:
+    """What one training run did: frames, updates, seconds, what stopped it, and its own
+    held-out evaluation (on the layouts of its training config)."""
+    summary = json.loads((run_dir / "eval_summary.json").read_text())
+    return {
+        "frames": summary["frames"],
+        "updates": summary["updates"],
+        "wall_time_s": summary["wall_time_s"],
+        "stopped": summary["stopped"],
+        "eval_reward": summary["metrics"][OBJECTIVE],
+    }
+
+
 def commit() -> str:
     """The checkout's commit, with a mark when it has uncommitted changes."""
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
@@ -80,11 +99,11 @@ def area_overrides(side_m: float) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", default="sac_pp")
-    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 5, 10, 30, 50])
+    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 5, 50])
     parser.add_argument("--eval-n", type=int, nargs="+", default=[5, 10, 20, 30, 50])
     parser.add_argument("--areas", type=float, nargs="+", default=[400.0, 600.0], help="square area sides [m]")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument("--budget-s", type=float, default=240.0)
+    parser.add_argument("--budget-s", type=float, default=600.0)
     parser.add_argument("--episodes", type=int, default=16)
     parser.add_argument("--parallel", type=int, default=2)
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/transfer_study"))
@@ -95,18 +114,19 @@ def main() -> None:
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
         return
-    common = [f"algo={args.algo}"]
+    common, token_updates = [f"algo={args.algo}"], TOKEN_UPDATES
     if args.quick:
         args.train_n, args.eval_n, args.areas, args.seeds = [4, 6], [4, 6], [400.0, 500.0], [0]
         args.budget_s, args.episodes = 5.0, 2
         common += ["env.horizon_slots=20", "train.n_envs=8", "algo.frames_per_batch=32", "algo.batch_size=32"]
         common += ["algo.init_random_frames=64", "train.eval_every_frames=256", "eval.episodes=2"]
         common += ["model.d_model=16", "model.n_features=8", "replay.capacity=10000"]
+        token_updates = []
     source = args.train_n[0]
     runs: dict[str, tuple[list[str], int]] = {}
     for seed in args.seeds:
         for n in args.train_n:
-            runs[f"tokens_n{n}/s{seed}"] = ([*common, *TOKENS, f"env.n_sensors={n}"], seed)
+            runs[f"tokens_n{n}/s{seed}"] = ([*common, *TOKENS, *token_updates, f"env.n_sensors={n}"], seed)
         runs[f"flat_fixed/s{seed}"] = ([*common, f"env.n_sensors={source}"], seed)
     start, trained_at = time.time(), commit()
     with ProcessPoolExecutor(args.parallel, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
@@ -119,6 +139,8 @@ def main() -> None:
         "command": " ".join(["python -m experiments.transfer_study", *sys.argv[1:]]),
         "commit": trained_at,
         "train_s": time.time() - start,
+        "budget_s": args.budget_s,
+        "runs": {name: training_record(Path(folder)) for name, folder in folders.items()},
         "rows": [],
     }
     for seed in args.seeds:
@@ -156,6 +178,14 @@ def interval(rows: list[dict[str, Any]], key: str = "per_episode") -> str:
 def report(results: dict[str, Any], figure: Path) -> None:
     """The study's table (printed, markdown) and its figure, from the JSON record."""
     rows = results["rows"]
+    print("| training run | frames | updates | seconds | stopped by | its own held-out evaluation |")
+    print("|---|---:|---:|---:|---|---:|")
+    for name, run in sorted(results.get("runs", {}).items()):
+        print(
+            f"| {name} | {run['frames']} | {run['updates']} | {run['wall_time_s']:.0f} | {run['stopped']} "
+            f"| {run['eval_reward']:+.1f} |"
+        )
+    print()
     print(
         "| trained | eval N | area (m) | policy (95 % CI over seeds and episodes) | trained at this N "
         "| on its training layout | Tour | Greedy P_max | random |"

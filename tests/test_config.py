@@ -54,6 +54,7 @@ def test_wrong_type_fails_at_composition(compose_config):
         ("algo.batch_size=0", "algo.batch_size"),
         ("train.total_frames=0", "train.total_frames"),
         ("model.d_model=31", "model.d_model"),
+        ("model.set_width=0", "model.set_width"),
         ("replay.alpha=-1", "replay.alpha"),
         ("device=tpu", "device"),
     ],

@@ -49,6 +49,25 @@ def test_every_algorithm_trains_in_token_mode_with_gradients_reaching_every_netw
     assert moved, "no parameter moved"
 
 
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_the_set_critics_split_first_layer_is_one_linear_layer_over_token_and_action(layer_norm):
+    from uavbls.models.networks import TokenEmbedding
+
+    torch.manual_seed(0)
+    phi = TokenEmbedding(token_dim=5, action_dim=3, width=16, activation="relu", layer_norm=layer_norm).double()
+    tokens, action = torch.randn(4, 9, 5, dtype=torch.float64), torch.randn(4, 3, dtype=torch.float64)
+    # The textbook form: one Linear over the concatenation [token, action] of every token.
+    joint = torch.nn.Linear(8, 16).double()
+    with torch.no_grad():
+        joint.weight.copy_(torch.cat([phi.token_in.weight, phi.action_in.weight], dim=1))
+        joint.bias.copy_(phi.token_in.bias)
+    hidden = joint(torch.cat([tokens, action.unsqueeze(1).expand(4, 9, 3)], dim=-1))
+    if layer_norm:
+        hidden = torch.nn.functional.layer_norm(hidden, (16,), phi.norm.weight, phi.norm.bias)
+    expected = phi.out(torch.relu(hidden))
+    torch.testing.assert_close(phi(tokens, action), expected, rtol=1e-12, atol=1e-12)
+
+
 def test_every_parameter_shape_is_the_same_at_any_number_of_sensors(compose_config):
     for algo in sorted(ALGORITHMS):
         _, _, small = build(compose_config, algo, 3)

@@ -38,6 +38,10 @@ class ModelConfig:
     # "mlp": the flat observation (and action); "set": a DeepSets encoder over the sensor tokens,
     # invariant to their order and independent of their number (docs/generalisation.md).
     critic: str = "mlp"  # "mlp" | "set" (Q networks and PPO's value network alike)
+    # Width of the set critic's per-token network φ. It runs on every (sample, token) pair, so
+    # its cost grows with N; ρ keeps critic_hidden. A SAC-PP token update at N = 20, batch 1024,
+    # one thread: 275 ms at 32, 374 ms at 64, 512 ms at 128 (docs/generalisation.md).
+    set_width: int = 32
     # Performer actor (Choromanski et al. 2021). "temporal": the last `history` observations are the
     # tokens (the paper's temporal-dependency motivation); "sensors": one token per sensor plus a
     # UAV token, which makes the actor independent of the number of sensors.
@@ -78,7 +82,7 @@ class ModelConfig:
                 widths,
                 "must be a non-empty list of integers >= 1",
             )
-        for name in ("history", "d_model", "n_heads", "n_layers", "n_features"):
+        for name in ("set_width", "history", "d_model", "n_heads", "n_layers", "n_features"):
             require(getattr(self, name) >= 1, f"model.{name}", getattr(self, name), "must be an integer >= 1")
         require(
             self.d_model % self.n_heads == 0,

@@ -169,12 +169,36 @@ def make_deterministic_actor(
     return TensorDictModule(trunk, in_keys=["observation"], out_keys=["action"])
 
 
+class TokenEmbedding(nn.Module):
+    """φ of the set critic: each token, with the action appended, → ``width`` features.
+
+    Its first layer is split into a token part and an action part, which is the same linear map
+    as one layer over [token, action] but computes the action's share once per sample instead of
+    once per token, and never materialises the (..., N+1, token + action) concatenation.
+    """
+
+    def __init__(self, token_dim: int, action_dim: int, width: int, activation: str, layer_norm: bool):
+        super().__init__()
+        self.token_in = nn.Linear(token_dim, width)
+        self.action_in = nn.Linear(action_dim, width, bias=False) if action_dim else None
+        self.norm = nn.LayerNorm(width) if layer_norm else nn.Identity()
+        self.activation = ACTIVATIONS[activation]()
+        self.out = nn.Linear(width, width)
+
+    def forward(self, tokens: Tensor, action: Tensor | None) -> Tensor:
+        hidden = self.token_in(tokens)
+        if self.action_in is not None and action is not None:
+            hidden = hidden + self.action_in(action).unsqueeze(-2)
+        return self.out(self.activation(self.norm(hidden)))
+
+
 class SetCritic(nn.Module):
     """Q(s, a), or V(s) without an action, over the sensor tokens: a DeepSets set encoder.
 
-    φ embeds each token (a sensor's, or the UAV's; with the action appended), mean and max pool
-    the embeddings over tokens, and ρ maps the pooled features, the global features and the action
-    to the value. Pooling makes it invariant to the order of the sensors and independent of their
+    φ embeds each token (a sensor's, or the UAV's; with the action appended) in
+    ``model.set_width`` features, mean and max pool the embeddings over tokens, and ρ (the
+    ``model.critic_hidden`` MLP) maps the pooled features, the global features and the action to
+    the value. Pooling makes it invariant to the order of the sensors and independent of their
     number; it reads the newest frame of a stacked observation.
     """
 
@@ -182,11 +206,10 @@ class SetCritic(nn.Module):
         super().__init__()
         self.layout, self.action_dim = layout, action_dim
         self.tokenizer = SensorTokens(layout)
-        width = model.critic_hidden[0]
         layer_norm = model.critic_norm == "layer"
-        self.phi = mlp(self.tokenizer.token_dim + action_dim, width, [width], model.activation, layer_norm)
+        self.phi = TokenEmbedding(self.tokenizer.token_dim, action_dim, model.set_width, model.activation, layer_norm)
         self.rho = mlp(
-            2 * width + global_width(layout) + action_dim,
+            2 * model.set_width + global_width(layout) + action_dim,
             out_features,
             model.critic_hidden,
             model.activation,
@@ -195,12 +218,8 @@ class SetCritic(nn.Module):
 
     def forward(self, observation: Tensor, action: Tensor | None = None) -> Tensor:
         frame = observation[..., -self.layout.size :]
-        tokens = self.tokenizer(frame)
-        context = [global_features(self.layout, frame)]
-        if action is not None:
-            tokens = torch.cat([tokens, action.unsqueeze(-2).expand(*tokens.shape[:-1], self.action_dim)], dim=-1)
-            context.append(action)
-        embedded = self.phi(tokens)
+        embedded = self.phi(self.tokenizer(frame), action)
+        context = [global_features(self.layout, frame)] + ([action] if action is not None else [])
         return self.rho(torch.cat([embedded.mean(dim=-2), embedded.amax(dim=-2), *context], dim=-1))
 
 
