@@ -11,8 +11,9 @@
     the Performer's tokens ``temporal`` (K = 4 frames of a 3N+3-wide observation: the MLP
     widths grow with N), ``sensors`` (N+1 tokens: FAVOR+ attention over the sensors) and
     ``sensors_set`` (the same actor with the set critic: no width depends on N), and
-    (b) over the update's batch size at N = 20. The same least-squares fit against N and
-    against the batch size.
+    (b) over the update's batch size at N = 20, and (c) the token model (``sensors_set``) at
+    N = 20 over the set critic's φ width ``model.set_width`` and the batch. The same
+    least-squares fit against N and against the batch size.
 
 One torch thread throughout (``--threads``), as our training runs use by default.
 
@@ -46,6 +47,9 @@ TOKEN_VARIANTS: dict[str, list[str]] = {
     "sensors": ["model.tokens=sensors"],
     "sensors_set": ["model.tokens=sensors", "model.critic=set"],
 }
+# Only the transitions the filled buffer holds: a 10⁶-transition buffer of N = 400 observations
+# would need ≈ 32 GB.
+CAPACITY = "replay.capacity=100000"
 
 
 def parse_args() -> argparse.Namespace:
@@ -53,6 +57,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--sensors", type=int, nargs="+", default=[10, 20, 50, 100, 200, 400])
     parser.add_argument("--env-batch", type=int, nargs="+", default=[16, 64, 256, 1024, 4096])
     parser.add_argument("--update-batch", type=int, nargs="+", default=[64, 128, 256, 512, 1024])
+    parser.add_argument("--set-width", type=int, nargs="+", default=[32, 64, 128])
+    parser.add_argument("--set-batch", type=int, nargs="+", default=[256, 1024])
     parser.add_argument("--steps", type=int, default=50, help="timed env steps per repeat")
     parser.add_argument("--updates", type=int, default=20, help="timed updates per repeat")
     parser.add_argument("--repeats", type=int, default=3)
@@ -62,6 +68,7 @@ def parse_args() -> argparse.Namespace:
     args = parser.parse_args()
     if args.quick:
         args.sensors, args.env_batch, args.update_batch = [10, 20], [16, 64], [64, 128]
+        args.set_width, args.set_batch = [8, 16], [32]
         args.steps, args.updates, args.repeats = 5, 2, 1
     return args
 
@@ -126,7 +133,7 @@ def bench_env(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 
 def bench_update(overrides: list[str], args: argparse.Namespace) -> dict[str, Any]:
-    _, env, agent = agent_with_filled_buffer(["algo=sac_pp", f"threads={args.threads}", *overrides])
+    _, env, agent = agent_with_filled_buffer(["algo=sac_pp", f"threads={args.threads}", CAPACITY, *overrides])
 
     def run() -> None:
         for _ in range(args.updates):
@@ -162,6 +169,20 @@ def main() -> None:
         row.update({"sweep": "batch", "tokens": "temporal", "n_sensors": 20, "batch": batch})
         update_rows.append(row)
         print(f"update batch={batch:5d} N=20  {1e3 * row['update_s']:8.2f} ms", flush=True)
+    for width in args.set_width:
+        for batch in args.set_batch:
+            row = bench_update(
+                [*TOKEN_VARIANTS["sensors_set"], f"model.set_width={width}", f"algo.batch_size={batch}"], args
+            )
+            row.update(
+                {"sweep": "set_width", "tokens": "sensors_set", "n_sensors": 20, "batch": batch, "set_width": width}
+            )
+            update_rows.append(row)
+            print(
+                f"update sensors_set set_width={width:4d} batch={batch:5d} N=20  {1e3 * row['update_s']:8.2f} ms "
+                f"({batch / row['update_s']:7.0f} samples/s)",
+                flush=True,
+            )
 
     fits: dict[str, Any] = {
         "env_raw_step_vs_NB": fit_line(

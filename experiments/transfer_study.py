@@ -37,24 +37,29 @@ import numpy as np
 
 OBJECTIVE = "eval/episode_reward"
 TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set", "env.layout=resample"]
-# A token update costs about the same per sample at any batch (≈ 3500 samples/s at N = 20 on one
-# thread, docs/generalisation.md), so batches of 256 give 4× the updates of the regime's 1024;
+# A token update costs about the same per sample at any batch (docs/generalisation.md), so the
+# off-policy learners train token runs on batches of 256, 4× the updates of the regime's 1024;
 # 32 updates per 1024 frames keep its replay ratio (each transition sampled ≈ 8 times).
 TOKEN_UPDATES = ["algo.batch_size=256", "algo.utd_ratio=0.03125"]
 
 
 def train(run_dir: Path, overrides: list[str], seed: int, budget_s: float) -> str:
-    """Train one run into ``run_dir`` (skipped when it already finished); returns the folder."""
-    if (run_dir / "eval_summary.json").exists():
-        return str(run_dir)
+    """Train one run into ``run_dir``; returns the folder. A finished run is reused only when it
+    was trained with these overrides, seed and budget (``study_run.json``), so a study with other
+    settings in the same ``--work-dir`` retrains instead of mixing runs."""
     from experiments.learning_curves import compose_run
     from uavbls.train import Training
 
+    settings = {"overrides": overrides, "seed": seed, "budget_s": budget_s}
+    record = run_dir / "study_run.json"
+    if (run_dir / "eval_summary.json").exists() and record.exists() and json.loads(record.read_text()) == settings:
+        return str(run_dir)
     cfg = compose_run(
         [*overrides, f"seed={seed}", f"train.max_wall_s={budget_s}", "threads=1", "train.total_frames=1_000_000_000"]
     )
-    cfg.overwrite = True  # a run cut short before its summary starts again
+    cfg.overwrite = True  # a run cut short, or trained with other settings, starts again
     Training(cfg, run_dir).run()
+    record.write_text(json.dumps(settings) + "\n")
     return str(run_dir)
 
 
@@ -114,14 +119,15 @@ def main() -> None:
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
         return
-    common, token_updates = [f"algo={args.algo}"], TOKEN_UPDATES
+    common = [f"algo={args.algo}"]
+    token_updates = [] if args.algo == "ppo" else TOKEN_UPDATES  # PPO has minibatches, not replay
     if args.quick:
         args.train_n, args.eval_n, args.areas, args.seeds = [4, 6], [4, 6], [400.0, 500.0], [0]
         args.budget_s, args.episodes = 5.0, 2
         common += ["env.horizon_slots=20", "train.n_envs=8", "algo.frames_per_batch=32", "algo.batch_size=32"]
         common += ["algo.init_random_frames=64", "train.eval_every_frames=256", "eval.episodes=2"]
         common += ["model.d_model=16", "model.n_features=8", "replay.capacity=10000"]
-        token_updates = []
+        token_updates = [] if args.algo == "ppo" else ["algo.batch_size=16", "algo.utd_ratio=0.0625"]
     source = args.train_n[0]
     runs: dict[str, tuple[list[str], int]] = {}
     for seed in args.seeds:

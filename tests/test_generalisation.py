@@ -6,6 +6,7 @@ import json
 
 import pytest
 import torch
+import yaml
 from conftest import REPO, run_cli, tiny_overrides
 from tensordict import TensorDict
 
@@ -66,6 +67,15 @@ def test_the_set_critics_split_first_layer_is_one_linear_layer_over_token_and_ac
         hidden = torch.nn.functional.layer_norm(hidden, (16,), phi.norm.weight, phi.norm.bias)
     expected = phi.out(torch.relu(hidden))
     torch.testing.assert_close(phi(tokens, action), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_the_set_critic_has_its_own_per_token_width(compose_config):
+    _, env, agent = build(compose_config, "sac", 5, "model.set_width=12", "model.critic_hidden=[24,24]")
+    critic = agent.loss_module.qvalue_network.module
+    action_dim = env.action_spec.shape[-1]
+    assert critic.phi.out.weight.shape == (12, 12) and critic.phi.action_in.weight.shape == (12, action_dim)
+    rho_first = critic.rho[0]
+    assert rho_first.weight.shape == (24, 2 * 12 + 3 + action_dim)  # mean, max, rich globals, action
 
 
 def test_every_parameter_shape_is_the_same_at_any_number_of_sensors(compose_config):
@@ -172,7 +182,17 @@ def test_the_transfer_study_trains_evaluates_and_reports(tmp_path):
     args = ["--quick", "--parallel", "2", "--work-dir", str(tmp_path / "runs"), "--out", str(out)]
     result = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    rows = json.loads(out.read_text())["rows"]
+    results = json.loads(out.read_text())
+    rows, runs = results["rows"], results["runs"]
+    assert set(runs) == {"tokens_n4/s0", "tokens_n6/s0", "flat_fixed/s0"}
+    assert all(run["updates"] > 0 and run["stopped"] in ("max_wall_s", "total_frames") for run in runs.values())
+    assert "| tokens_n6/s0 |" in result.stdout  # the training-run table
+    # The token runs train on the study's token batches, the flat run on its regime's.
+    token_config = yaml.safe_load((tmp_path / "runs" / "tokens_n4_s0" / "config.yaml").read_text())
+    flat_config = yaml.safe_load((tmp_path / "runs" / "flat_fixed_s0" / "config.yaml").read_text())
+    assert (token_config["algo"]["batch_size"], flat_config["algo"]["batch_size"]) == (16, 32)
+    settings = json.loads((tmp_path / "runs" / "tokens_n4_s0" / "study_run.json").read_text())
+    assert settings["seed"] == 0 and "model.critic=set" in settings["overrides"]
     token_rows = [r for r in rows if r["trained"] == "tokens_n4"]
     assert {(r["eval_n"], r["area_m"]) for r in token_rows} == {(4, 400.0), (4, 500.0), (6, 400.0), (6, 500.0)}
     assert all(len(r["per_episode"]) == 2 and {"tour", "greedy_full", "random"} <= set(r) for r in rows)

@@ -244,6 +244,7 @@ def joblib_sweep(tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("joblib_sweep")  # one worker runs the module-scoped sweep once for both
 def test_reward_weights_sweep_with_joblib(joblib_sweep):
     for job_dir in check_sweep(joblib_sweep, 2):
         config = OmegaConf.load(job_dir / "config.yaml")
@@ -252,6 +253,7 @@ def test_reward_weights_sweep_with_joblib(joblib_sweep):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("joblib_sweep")
 def test_partial_real_sweep_still_aggregates(joblib_sweep, tmp_path):
     sweep_dir = tmp_path / "partial"
     shutil.copytree(joblib_sweep, sweep_dir, ignore=shutil.ignore_patterns("checkpoints", "pareto*"))
