@@ -104,7 +104,7 @@ def area_overrides(side_m: float) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", default="sac_pp")
-    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 5, 50])
+    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 5, 10, 30, 50])
     parser.add_argument("--eval-n", type=int, nargs="+", default=[5, 10, 20, 30, 50])
     parser.add_argument("--areas", type=float, nargs="+", default=[400.0, 600.0], help="square area sides [m]")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
