@@ -200,3 +200,31 @@ def test_the_transfer_study_trains_evaluates_and_reports(tmp_path):
     flat = [r for r in rows if r["trained"] == "flat_fixed"]
     assert len(flat) == 1 and "on_its_training_layout" in flat[0]
     assert out.with_suffix(".png").exists() and "| tokens_n4 | 6 | 500 |" in result.stdout
+
+
+def test_the_transfer_study_reuses_a_finished_run_only_with_its_own_settings(tmp_path, monkeypatch):
+    import uavbls.train
+    from experiments import transfer_study
+
+    trained: list[float] = []
+
+    class RecordingTraining:
+        """Stands in for uavbls.train.Training: records the budget and writes a summary."""
+
+        def __init__(self, cfg, run_dir):
+            self.cfg, self.run_dir = cfg, run_dir
+
+        def run(self):
+            trained.append(self.cfg.train.max_wall_s)
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            (self.run_dir / "eval_summary.json").write_text("{}")
+
+    monkeypatch.setattr(uavbls.train, "Training", RecordingTraining)
+    run_dir, overrides = tmp_path / "tokens_n5_s0", ["algo=sac", "env.n_sensors=5"]
+    transfer_study.train(run_dir, overrides, 0, 60.0)
+    transfer_study.train(run_dir, overrides, 0, 60.0)  # the same settings: reused
+    transfer_study.train(run_dir, overrides, 0, 90.0)  # another budget: retrained
+    transfer_study.train(run_dir, overrides, 1, 90.0)  # another seed: retrained
+    (run_dir / "study_run.json").unlink()
+    transfer_study.train(run_dir, overrides, 1, 90.0)  # a summary without its settings: retrained
+    assert trained == [60.0, 90.0, 90.0, 90.0]
