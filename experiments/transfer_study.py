@@ -119,15 +119,18 @@ def main() -> None:
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
         return
-    common = [f"algo={args.algo}"]
-    token_updates = [] if args.algo == "ppo" else TOKEN_UPDATES  # PPO has minibatches, not replay
+    common, token_updates = [f"algo={args.algo}"], TOKEN_UPDATES
     if args.quick:
         args.train_n, args.eval_n, args.areas, args.seeds = [4, 6], [4, 6], [400.0, 500.0], [0]
         args.budget_s, args.episodes = 5.0, 2
         common += ["env.horizon_slots=20", "train.n_envs=8", "algo.frames_per_batch=32", "algo.batch_size=32"]
         common += ["algo.init_random_frames=64", "train.eval_every_frames=256", "eval.episodes=2"]
         common += ["model.d_model=16", "model.n_features=8", "replay.capacity=10000"]
-        token_updates = [] if args.algo == "ppo" else ["algo.batch_size=16", "algo.utd_ratio=0.0625"]
+        token_updates = ["algo.batch_size=16", "algo.utd_ratio=0.0625"]
+    from uavbls.algos import get_algorithm
+
+    if not get_algorithm(args.algo).uses_replay:
+        token_updates = []  # PPO has minibatches, not replayed batches
     source = args.train_n[0]
     runs: dict[str, tuple[list[str], int]] = {}
     for seed in args.seeds:

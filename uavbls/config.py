@@ -40,7 +40,7 @@ class ModelConfig:
     critic: str = "mlp"  # "mlp" | "set" (Q networks and PPO's value network alike)
     # Width of the set critic's per-token network φ. It runs on every (sample, token) pair, so
     # its cost grows with N; ρ keeps critic_hidden. A SAC-PP token update at N = 20, batch 1024,
-    # one thread: 275 ms at 32, 374 ms at 64, 512 ms at 128 (docs/generalisation.md).
+    # one thread: 225 ms at 32, 294 ms at 64, 486 ms at 128 (bench_scaling, docs/generalisation.md).
     set_width: int = 32
     # Performer actor (Choromanski et al. 2021). "temporal": the last `history` observations are the
     # tokens (the paper's temporal-dependency motivation); "sensors": one token per sensor plus a

@@ -204,7 +204,7 @@ class SetCritic(nn.Module):
 
     def __init__(self, layout: ObservationLayout, model: ModelConfig, action_dim: int, out_features: int):
         super().__init__()
-        self.layout, self.action_dim = layout, action_dim
+        self.layout = layout
         self.tokenizer = SensorTokens(layout)
         layer_norm = model.critic_norm == "layer"
         self.phi = TokenEmbedding(self.tokenizer.token_dim, action_dim, model.set_width, model.activation, layer_norm)
