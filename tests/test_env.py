@@ -85,7 +85,30 @@ def test_invalid_batch_size() -> None:
 SMALL_AREA = EnvConfig(
     area=AreaConfig(size_x_m=60.0, size_y_m=40.0, start_x_m=30.0, start_y_m=20.0), n_sensors=6, horizon_slots=1000
 )
-EXTREMES = st.sampled_from([-1.0, 1.0, 0.0, -1e6, 1e6, -3.5, 2.0, -1e30, 1e30])
+# Huge, tiny, boundary and out-of-range actions, each an exact float32 value: hypothesis (since 6.175)
+# refuses an element that changes when cast to the array's dtype, and 1e30 is not a float32.
+F32 = np.finfo(np.float32)
+EXTREMES = st.sampled_from(
+    [
+        float(np.float32(x))
+        for x in (
+            -1.0,
+            1.0,
+            0.0,
+            -0.0,
+            -3.5,
+            2.0,
+            -1e6,
+            1e6,
+            -1e30,
+            1e30,
+            F32.max,
+            -F32.max,
+            F32.tiny,
+            F32.smallest_subnormal,
+        )
+    ]
+)
 ACTIONS = arrays(
     np.float32,
     st.tuples(st.integers(5, 30), st.just(4), st.just(3)),
