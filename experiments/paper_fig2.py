@@ -23,11 +23,7 @@ import csv
 import json
 import logging
 import os
-import shutil
-import subprocess
-import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,11 +35,8 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from uavbls.baselines import make_baseline
-from uavbls.builders import load_run_config
-from uavbls.checkpoint import has_checkpoint
-from uavbls.config import to_config
 from uavbls.envs import UavBlsEnv
-from uavbls.loggers import read_metrics
+from uavbls.golden import GOLDEN_FILE, read_golden
 from uavbls.plots import plot_trajectory
 from uavbls.scoring import evaluate
 from uavbls.stats import (
@@ -54,6 +47,8 @@ from uavbls.stats import (
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
+from uavbls.store import digest, git_commit, read_record, read_study, stale_reason, write_record
+from uavbls.study import LAUNCHERS, dispatch, write_plan
 
 log = logging.getLogger("paper_fig2")
 REPO = Path(__file__).resolve().parents[1]
@@ -65,8 +60,6 @@ PANELS = {
     "fairness": ("(d) Jain fairness at episode end", "fairness", 1.0),
 }
 OBJECTIVE = "episode_reward"
-# Overrides that do not change what a run learns; a reused run may differ in them.
-IGNORED_OVERRIDES = ("logger", "threads", "device", "train.progress", "run_name")
 
 
 @dataclass
@@ -91,28 +84,39 @@ class BaselineConfig:
 class Fig2Config:
     """Arguments of ``python -m experiments.paper_fig2``; profiles in ``conf/fig2/profile/`` set the budget."""
 
-    name: str = "paper_fig2"  # experiment name: the wandb group of every run (logger.group)
-    out_dir: str = "outputs/${name}"  # everything goes here; runs under <out_dir>/runs/
+    name: str = "paper_fig2"  # experiment name: the wandb group of every run, and its folder in the store
+    out_dir: str = (
+        "outputs/${name}"  # figures, tables, the plan and logs; run folders under <out_dir>/runs/ (not in git)
+    )
+    store_dir: str = "experiments/results/store/${name}"  # the results store's folder of this study (committed)
+    report_only: bool = False  # true: regenerate the outputs from the store alone, training nothing
     variants: dict[str, VariantConfig] = field(default_factory=dict)  # every known learning policy
     algorithms: list[str] = field(default_factory=list)  # the variants trained, in figure order
     baselines: dict[str, BaselineConfig] = field(default_factory=dict)  # non-learning policies, in figure order
     reference: str = "sac_pp"  # the policy whose probability of improvement over each other one is reported
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
-    total_frames: int = MISSING  # environment steps per run (set by the profile)
+    total_frames: int = MISSING  # environment steps per run (set by the profile): the frame cap
+    frame_caps: dict[str, int] = field(
+        default_factory=dict
+    )  # a learner's own frame cap, by variant (else total_frames)
     observation: str = "paper"  # env.observation of every run: the paper's state, or rich (the Markov one)
-    max_wall_s: float | None = None  # train.max_wall_s of every run: seconds of training, evaluations excluded
-    # train.plateau_window / plateau_tolerance of every run: stop once the evaluation reward has
-    # flattened (uavbls.stats.plateau_reached); null: train the whole budget
+    # train.plateau_window / plateau_tolerance of every run: stop once the held-out evaluation reward,
+    # taken every train.eval_every_frames, has flattened (uavbls.stats.plateau_reached); null: train
+    # to the frame cap. Both count frames, never seconds, so a result does not depend on the machine.
     plateau_window: int | None = None
     plateau_tolerance: float = 10.0
-    curve_key: str = "train/episode_reward"  # panel (a)'s metric; eval/episode_reward: the held-out evaluations
+    curve_key: str = "eval/episode_reward"  # panel (a)'s metric: a key of the runs' held-out evaluations
     curve_axis: str = "frames"  # panel (a)'s x axis: environment frames, or train_s (seconds of training)
     train_overrides: list[str] = field(default_factory=list)  # given to every run (e.g. a smaller env)
     algo_overrides: dict[str, list[str]] = field(default_factory=dict)  # extra overrides per algo=<name>
     logger: str = "wandb"  # logger of the training runs (wandb runs offline unless logger.mode=online)
     threads: int = 1  # torch threads per run
-    # Training and evaluation subprocesses run at once; None = CPU cores // threads (2 on the
-    # project's 2-core machine). Each run is seeded on its own, so the results do not depend on it.
+    # Hydra launcher that runs the training jobs (uavbls.study): joblib (local lanes), submitit_local
+    # (a local pool), slurm_cluster or submitit_slurm (a SLURM cluster), basic (one at a time).
+    launcher: str = "joblib"
+    launcher_overrides: list[str] = field(default_factory=list)  # e.g. [hydra.launcher.partition=cpu]
+    # joblib lanes; None = CPU cores // threads (2 on the project's 2-core machine). Each run is
+    # seeded on its own and budgeted in frames, so the results do not depend on it.
     jobs: int | None = None
     device: str = "cpu"  # device of training and evaluation ("auto" picks CUDA when present)
     eval_episodes: int = 16  # held-out episodes per policy (one batch)
@@ -122,7 +126,7 @@ class Fig2Config:
     confidence: float = 0.95
     n_boot: int = 2000  # bootstrap replicates
     stats_seed: int = 0
-    run_timeout_s: float = 7200.0  # a training or evaluation subprocess that runs longer fails the pipeline
+    run_timeout_s: float | None = None  # a training or evaluation subprocess that runs longer fails its job
 
     def __post_init__(self) -> None:
         if self.jobs is not None and self.jobs < 1:
@@ -131,8 +135,15 @@ class Fig2Config:
             )
         if self.observation not in ("paper", "rich"):
             raise ValueError(f"observation={self.observation!r} is invalid: must be 'paper' or 'rich'")
+        if not self.curve_key.startswith("eval/"):
+            raise ValueError(f"curve_key={self.curve_key!r} is invalid: the store keeps the eval/ curves only")
         if self.curve_axis not in ("frames", "train_s"):
             raise ValueError(f"curve_axis={self.curve_axis!r} is invalid: must be 'frames' or 'train_s'")
+        if self.launcher not in LAUNCHERS:
+            raise ValueError(f"launcher={self.launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
+        unknown = set(self.frame_caps) - set(self.variants)
+        if self.variants and unknown:
+            raise ValueError(f"frame_caps names {sorted(unknown)}, which are not variants ({sorted(self.variants)})")
 
 
 ConfigStore.instance().store(name="fig2_schema", node=Fig2Config)
@@ -142,7 +153,6 @@ ConfigStore.instance().store(name="fig2_schema", node=Fig2Config)
 class Run:
     variant: str
     seed: int
-    run_dir: Path
     overrides: list[str]
 
     @property
@@ -150,29 +160,29 @@ class Run:
         return f"{self.variant}_s{self.seed}"
 
 
-# ---------------------------------------------------------------------------- 1. train
-def plan_runs(cfg: Fig2Config, out_dir: Path) -> list[Run]:
+# ---------------------------------------------------------------------------- 1. train (through the store)
+def plan_runs(cfg: Fig2Config) -> list[Run]:
     runs = []
     for variant_id in cfg.algorithms:
         if variant_id not in cfg.variants:
             raise ValueError(f"algorithms contains {variant_id!r}, which is not in variants ({sorted(cfg.variants)})")
         overrides = list(cfg.variants[variant_id].overrides)
         algo = next((o.split("=", 1)[1] for o in overrides if o.startswith("algo=")), "sac_pp")
+        frames = cfg.frame_caps.get(variant_id, cfg.total_frames)
         for seed in cfg.seeds:
-            run = Run(variant_id, seed, out_dir / "runs" / f"{variant_id}_s{seed}", [])
+            run = Run(variant_id, seed, [])
             run.overrides = [
                 *overrides,
                 *cfg.algo_overrides.get(algo, []),
                 *cfg.train_overrides,
                 f"env.observation={cfg.observation}",
-                *([f"train.max_wall_s={cfg.max_wall_s}"] if cfg.max_wall_s is not None else []),
                 *(
                     [f"train.plateau_window={cfg.plateau_window}", f"train.plateau_tolerance={cfg.plateau_tolerance}"]
                     if cfg.plateau_window is not None
                     else []
                 ),
                 f"seed={seed}",
-                f"train.total_frames={cfg.total_frames}",
+                f"train.total_frames={frames}",
                 f"logger={cfg.logger}",
                 f"logger.group={cfg.name}",
                 f"run_name={run.name}",
@@ -184,128 +194,122 @@ def plan_runs(cfg: Fig2Config, out_dir: Path) -> list[Run]:
     return runs
 
 
-def defining(overrides: list[str]) -> set[str]:
-    return {o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in IGNORED_OVERRIDES}
+def study_plan(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> dict[str, Any]:
+    """The plan every ``uavbls.study`` job reads: its run's overrides, the held-out episodes, the store."""
+    golden = read_golden()["learners"]
+    missing = {run.variant for run in runs} - set(golden)
+    if missing:
+        raise ValueError(
+            f"variants {sorted(missing)} have no golden fingerprint in {GOLDEN_FILE}: add them "
+            "(their overrides) and run python -m uavbls.golden --write"
+        )
+    return {
+        "study": cfg.name,
+        "store": str(store),
+        "work_dir": str(out_dir),
+        "threads": cfg.threads,
+        "commit": git_commit(REPO),
+        "run_timeout_s": cfg.run_timeout_s,
+        "eval": {"episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "checkpoint": cfg.checkpoint},
+        "golden": {run.variant: golden[run.variant]["fingerprint"] for run in runs},
+        "runs": {run.name: {"variant": run.variant, "seed": run.seed, "overrides": run.overrides} for run in runs},
+    }
 
 
-def run_cli(module: str, args: list[str], cfg: Fig2Config, log_path: Path) -> float:
-    """``python -m <module> <args>`` with ``cfg.threads`` threads; its output goes to ``log_path``."""
-    threads = str(cfg.threads)
-    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
-    start = time.perf_counter()
-    result = subprocess.run(
-        [sys.executable, "-m", module, *args],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=cfg.run_timeout_s,
+def train_all(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> None:
+    """Every run trained or reused by its own job, dispatched by the configured Hydra launcher."""
+    plan_path = write_plan(out_dir / "plan.json", study_plan(cfg, runs, out_dir, store))
+    jobs = cfg.jobs or max(1, (os.cpu_count() or 1) // cfg.threads)
+    log.info("dispatching %d runs through hydra/launcher=%s (%d lanes for joblib)", len(runs), cfg.launcher, jobs)
+    dispatch(
+        plan_path,
+        [run.name for run in runs],
+        launcher=cfg.launcher,
+        jobs=jobs,
+        launcher_overrides=cfg.launcher_overrides,
+        log_path=out_dir / "logs" / "dispatch.log",
     )
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    log_path.write_text(f"$ python -m {module} {' '.join(args)}\n{result.stdout}\n{result.stderr}")
-    if result.returncode != 0:
-        raise RuntimeError(
-            f"python -m {module} failed (exit {result.returncode}); see {log_path}:\n{result.stderr[-2000:]}"
-        )
-    return time.perf_counter() - start
 
 
-def check_settings(run: Run) -> None:
-    """Refuse to reuse a run folder trained with other settings than the ones planned for it."""
-    trained = OmegaConf.load(run.run_dir / "overrides.yaml")
-    differs = defining([str(o) for o in trained]) ^ defining(run.overrides)
-    if differs:
-        raise RuntimeError(
-            f"{run.run_dir} was trained with other settings (differing overrides: {sorted(differs)}); delete it or choose another out_dir"
-        )
+def read_runs(runs: list[Run], store: Path) -> dict[str, dict[str, Any]]:
+    """The store's record of every planned run; one missing is an error naming it."""
+    records = read_study(store)
+    missing = [run.name for run in runs if run.name not in records]
+    if missing:
+        raise RuntimeError(f"the store {store} has no record of {missing}: train them (report_only=false)")
+    return {run.name: records[run.name] for run in runs}
 
 
-def train(run: Run, cfg: Fig2Config, out_dir: Path) -> dict[str, Any]:
-    """Train ``run`` unless it has finished; an interrupted run resumes from its last checkpoint."""
-    log_path = out_dir / "logs" / f"{run.name}_train.log"
-    if (run.run_dir / "eval_summary.json").exists():
-        check_settings(run)
-        log.info("reusing %s (eval_summary.json exists)", run.name)
-        return {"trained": False}
-    # A run with a time budget trains again from the start: a resumed one would get its budget anew.
-    if has_checkpoint(run.run_dir / "checkpoints") and cfg.max_wall_s is None:
-        check_settings(run)
-        log.info("resuming the unfinished run %s", run.name)
-        shutil.rmtree(run.run_dir / "evaluation", ignore_errors=True)  # it evaluated an older checkpoint
-        try:  # the run's own config.yaml drives it; its overrides.yaml keeps the original overrides
-            wall_s = run_cli(
-                "uavbls.train",
-                [f"resume={run.run_dir}", f"hydra.run.dir={run.run_dir}", "hydra.output_subdir=null"],
-                cfg,
-                log_path,
-            )
-            log.info("finished %s in %.1f s", run.name, wall_s)
-            return {"trained": True, "wall_s": wall_s, "resumed": True}
-        except RuntimeError as error:
-            log.warning("could not resume %s (%s); training it again", run.name, str(error).splitlines()[0])
-    if run.run_dir.exists():
-        log.info("removing the unfinished run %s", run.run_dir)
-        shutil.rmtree(run.run_dir)
-    log.info("training %s: python -m uavbls.train %s", run.name, " ".join(run.overrides))
-    wall_s = run_cli("uavbls.train", [*run.overrides, f"hydra.run.dir={run.run_dir}"], cfg, log_path)
-    log.info("trained %s in %.1f s", run.name, wall_s)
-    return {"trained": True, "wall_s": wall_s}
-
-
-# ---------------------------------------------------------------------------- 2. evaluate
-def evaluate_run(run: Run, cfg: Fig2Config, out_dir: Path) -> dict[str, Any]:
-    path = run.run_dir / "evaluation" / "eval_summary.json"
-    if path.exists():
-        done = json.loads(path.read_text())
-        trained = json.loads((run.run_dir / "eval_summary.json").read_text())
-        if (
-            (done["frames"], done["updates"]) == (trained["frames"], trained["updates"])
-            and done["eval_seed"] == cfg.eval_seed
-            and len(done["per_episode"][OBJECTIVE]) == cfg.eval_episodes
-            and Path(done["checkpoint"]).stem == Path(cfg.checkpoint).stem
-        ):
-            log.info("reusing the evaluation of %s", run.name)
-            return done
-    args = [
-        f"run_dir={run.run_dir}",
-        f"episodes={cfg.eval_episodes}",
-        f"seed={cfg.eval_seed}",
-        f"checkpoint={cfg.checkpoint}",
-        f"device={cfg.device}",
-    ]
-    wall_s = run_cli("uavbls.evaluate", args, cfg, out_dir / "logs" / f"{run.name}_eval.log")
-    log.info("evaluated %s in %.1f s", run.name, wall_s)
-    return json.loads(path.read_text())
-
-
-def baseline_env(runs: list[Run], cfg: Fig2Config) -> UavBlsEnv:
-    """The env every run was trained on (checked to be one), batched over the evaluation episodes."""
-    configs = {run.name: to_config(load_run_config(run.run_dir)) for run in runs}
-    envs = {name: OmegaConf.to_yaml(OmegaConf.structured(c.env)) for name, c in configs.items()}
-    first = runs[0].name
-    for name, env_yaml in envs.items():
-        if env_yaml != envs[first]:
+# ---------------------------------------------------------------------------- 2. baselines (through the store)
+def env_of(records: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The env config every run was trained on (checked to be one)."""
+    envs = {name: r["config"]["env"] for name, r in records.items()}
+    first = next(iter(envs))
+    for name, env in envs.items():
+        if env != envs[first]:
             raise RuntimeError(f"runs {first} and {name} were trained on different envs; every policy must share one")
-    return UavBlsEnv(configs[first].env, batch_size=cfg.eval_episodes, seed=configs[first].seed)
+    return envs[first]
 
 
-def evaluate_baselines(env: UavBlsEnv, cfg: Fig2Config) -> dict[str, list[dict[str, Any]]]:
+def baseline_fingerprint() -> str:
+    """The numbers of a short Tour and Greedy on a tiny env: a change to the env or the baselines moves it."""
+    from uavbls.envs.config import AreaConfig, EnvConfig
+
+    env = UavBlsEnv(EnvConfig(n_sensors=4, horizon_slots=20, area=AreaConfig()), batch_size=2, seed=0)
+    return digest({name: evaluate(env, make_baseline(name, env), seed=1)[1] for name in ("tour", "greedy", "sweep")})
+
+
+def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *, train: bool) -> dict[str, Any]:
+    """Each baseline's record (per seed for a seeded one) on the study's held-out episodes."""
+    from uavbls.envs.config import EnvConfig
+
+    typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EnvConfig), env_config))
+    assert isinstance(typed, EnvConfig)
+    fingerprint = baseline_fingerprint()
+    env = UavBlsEnv(typed, batch_size=cfg.eval_episodes, seed=0)
     results: dict[str, list[dict[str, Any]]] = {}
     for baseline_id, spec in cfg.baselines.items():
         results[baseline_id] = []
         for seed in cfg.seeds if spec.seeded else [None]:
             kwargs = dict(spec.kwargs) | ({"seed": seed} if seed is not None else {})
-            summary, per_episode, trajectory = evaluate(
-                env, make_baseline(spec.name, env, **kwargs), seed=cfg.eval_seed
+            name = f"baseline_{baseline_id}" + (f"_s{seed}" if seed is not None else "")
+            key = digest(
+                {
+                    "env": env_config,
+                    "baseline": spec.name,
+                    "kwargs": kwargs,
+                    "eval_seed": cfg.eval_seed,
+                    "episodes": cfg.eval_episodes,
+                }
             )
-            results[baseline_id].append(
-                {"seed": seed, "metrics": summary, "per_episode": per_episode, "trajectory": trajectory}
-            )
-        log.info(
-            "evaluated baseline %s: episode reward %.2f",
-            baseline_id,
-            np.mean([r["metrics"]["eval/episode_reward"] for r in results[baseline_id]]),
-        )
+            path = store / f"{name}.json"
+            record = read_record(path)
+            if stale_reason(record, key=key, golden=fingerprint) is not None:
+                if not train:
+                    raise RuntimeError(f"the store has no current record {path}: evaluate it (report_only=false)")
+                summary, per_episode, trajectory = evaluate(
+                    env, make_baseline(spec.name, env, **kwargs), seed=cfg.eval_seed
+                )
+                record = {
+                    "study": cfg.name,
+                    "run": name,
+                    "variant": baseline_id,
+                    "seed": seed,
+                    "key": key,
+                    "golden": fingerprint,
+                    "commit": git_commit(REPO),
+                    "held_out": {
+                        "eval_seed": cfg.eval_seed,
+                        "episodes": cfg.eval_episodes,
+                        "metrics": summary,
+                        "per_episode": per_episode,
+                        "trajectory": trajectory,
+                    },
+                }
+                write_record(path, record)
+                log.info("evaluated baseline %s: episode reward %.2f", name, summary["eval/episode_reward"])
+            assert record is not None
+            results[baseline_id].append(record)
     return results
 
 
@@ -324,47 +328,40 @@ class Policy:
     runs: list[dict[str, Any]] = field(default_factory=list)  # per run: what ended it and its evaluation curve
 
 
-def run_curve(records: list[dict[str, Any]], key: str, axis: str) -> tuple[np.ndarray, np.ndarray]:
-    """(x, metric) of one run's logged ``key``, x in frames or in seconds of training (``time/train_s``)."""
-    x_key = "step" if axis == "frames" else "time/train_s"
-    points = [(r[x_key], r[key]) for r in records if isinstance(r.get(key), (int, float)) and x_key in r]
-    xs, values = zip(*points) if points else ((), ())
-    return np.asarray(xs, dtype=float), np.asarray(values, dtype=float)
+def run_curve(record: dict[str, Any], key: str, axis: str) -> tuple[np.ndarray, np.ndarray]:
+    """(x, metric) of one run's evaluation curve (``eval/...``) from its record, x in frames or in
+    seconds of training; ``train/...`` keys are not in records, so they fall back to the evaluation."""
+    curve = record["curve"]
+    values = curve.get(key, curve["eval/episode_reward"])
+    return np.asarray(curve[axis], dtype=float), np.asarray(values, dtype=float)
 
 
-def collect(
-    cfg: Fig2Config, runs: list[Run], evaluations: dict[str, dict], baselines: dict[str, list[dict]]
-) -> list[Policy]:
+def collect(cfg: Fig2Config, records: dict[str, dict[str, Any]], baselines: dict[str, list[dict]]) -> list[Policy]:
     policies = []
     for variant_id in cfg.algorithms:
-        mine = [run for run in runs if run.variant == variant_id]
-        results = [evaluations[run.name] for run in mine]
-        curves, plateaus = [], []
-        for run in mine:
-            records = read_metrics(run.run_dir)
-            curves.append(run_curve(records, cfg.curve_key, cfg.curve_axis))
-            summary = json.loads((run.run_dir / "eval_summary.json").read_text())
-            train_s, rewards = run_curve(records, "eval/episode_reward", "train_s")
-            plateaus.append(
-                {
-                    "seed": run.seed,
-                    "stopped": summary.get("stopped", "total_frames"),
-                    "train_s": train_s.tolist(),
-                    "eval_reward": rewards.tolist(),
-                    "frames": summary["frames"],
-                    "updates": summary["updates"],
-                }
-            )
+        mine = [records[f"{variant_id}_s{seed}"] for seed in cfg.seeds]
         policies.append(
             Policy(
                 variant_id,
                 cfg.variants[variant_id].label,
                 "learning",
-                score_matrices(results),
-                results[0]["trajectory"],
-                [r.seed for r in mine],
-                [c for c in curves if len(c[0])],
-                plateaus,
+                score_matrices([r["held_out"] for r in mine]),
+                mine[0]["held_out"]["trajectory"],
+                [r["seed"] for r in mine],
+                [c for c in (run_curve(r, cfg.curve_key, cfg.curve_axis) for r in mine) if len(c[0])],
+                [
+                    {
+                        "seed": r["seed"],
+                        "stopped": r["stopped"],
+                        "frames": r["frames"],
+                        "updates": r["updates"],
+                        "train_s": r["train_s"],
+                        "curve_frames": r["curve"]["frames"],
+                        "eval_reward": r["curve"]["eval/episode_reward"],
+                        "commit": r["commit"],
+                    }
+                    for r in mine
+                ],
             )
         )
     for baseline_id, results in baselines.items():
@@ -374,8 +371,8 @@ def collect(
                 baseline_id,
                 spec.label,
                 "baseline",
-                score_matrices(results),
-                results[0]["trajectory"],
+                score_matrices([r["held_out"] for r in results]),
+                results[0]["held_out"]["trajectory"],
                 [r["seed"] for r in results],
             )
         )
@@ -387,16 +384,16 @@ def score_matrices(results: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 def learning_curves(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator) -> dict[str, Any]:
-    """Each run's ``cfg.curve_key`` interpolated on one grid of ``cfg.curve_axis``; mean and
-    bootstrap interval across seeds at each grid point. The grid covers the range every run covers;
-    for a held-out evaluation curve it reaches the longest run, and a run that stopped earlier keeps
-    its last value (its policy no longer changes, and its evaluations use the same episodes)."""
+    """Each run's held-out ``cfg.curve_key`` interpolated on one grid of ``cfg.curve_axis``; mean
+    and bootstrap interval across seeds at each grid point. The grid reaches the longest run, and a
+    run that stopped earlier keeps its last value (its policy no longer changes, and its
+    evaluations use the same episodes)."""
     learned = [p for p in policies if p.curves]
     if not learned:
         return {"steps": [], "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
     low = max(steps[0] for p in learned for steps, _ in p.curves)
     ends = [steps[-1] for p in learned for steps, _ in p.curves]
-    high = max(ends) if cfg.curve_key.startswith("eval/") else min(ends)
+    high = max(ends)
     grid = np.linspace(low, high, cfg.curve_points) if high > low else np.array([high])
     out: dict[str, Any] = {"steps": grid.tolist(), "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
     for policy in learned:
@@ -575,14 +572,11 @@ def plot_figures(
 
 def budget(cfg: Fig2Config) -> str:
     """Each run's training budget, in words."""
-    limits = []
-    if cfg.max_wall_s is not None:
-        limits.append(f"{cfg.max_wall_s:g} s of training")
-    if cfg.plateau_window is not None:
-        limits.append(f"a plateau (window {cfg.plateau_window}, tolerance {cfg.plateau_tolerance:g})")
-    if cfg.total_frames < 10**9 or not limits:  # 10⁹ frames: a budget that the limits above end first
-        limits.insert(0, f"{cfg.total_frames} frames")
-    return limits[0] if len(limits) == 1 else "until " + " or ".join(limits)
+    caps = {cfg.frame_caps.get(v, cfg.total_frames) for v in cfg.algorithms}
+    cap = f"{caps.pop()} frames" if len(caps) == 1 else "a frame cap per learner"
+    if cfg.plateau_window is None:
+        return cap
+    return f"until a plateau (window {cfg.plateau_window}, tolerance {cfg.plateau_tolerance:g}) or {cap}"
 
 
 def plot_plateaus(learned: list[Policy], colors: dict[str, Any], cfg: Fig2Config, path: Path) -> Path:
@@ -596,7 +590,7 @@ def plot_plateaus(learned: list[Policy], colors: dict[str, Any], cfg: Fig2Config
     window = cfg.plateau_window or 1
     for ax, policy in zip(axes.flat, learned):
         for i, run in enumerate(policy.runs):
-            x, y = np.asarray(run["train_s"]), np.asarray(run["eval_reward"])
+            x, y = np.asarray(run["curve_frames"]), np.asarray(run["eval_reward"])
             marker = "o" if run["stopped"] == "plateau" else "x"
             shade = 0.35 + 0.65 * i / max(1, len(policy.runs) - 1)
             ax.plot(x, y, color=colors[policy.id], alpha=shade, lw=1, label=f"s{run['seed']}: {run['stopped']}")
@@ -605,7 +599,7 @@ def plot_plateaus(learned: list[Policy], colors: dict[str, Any], cfg: Fig2Config
                 ax.plot(x[-2 * window : -window], y[-2 * window : -window], ".", color="k", ms=3)
         reached = sum(run["stopped"] == "plateau" for run in policy.runs)
         ax.set_title(f"{policy.label}: plateau on {reached}/{len(policy.runs)} runs", fontsize=9)
-        ax.set_xlabel("seconds of training", fontsize=8)
+        ax.set_xlabel("environment frames", fontsize=8)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
     for ax in list(axes.flat)[len(learned) :]:
@@ -627,10 +621,11 @@ def plateau_summary(policy: Policy) -> dict[str, Any]:
         "runs_at_plateau": sum(run["stopped"] == "plateau" for run in policy.runs),
         "runs": len(policy.runs),
         "stopped": [run["stopped"] for run in policy.runs],
-        "train_s": [run["train_s"][-1] if run["train_s"] else None for run in policy.runs],
+        "train_s": [run["train_s"] for run in policy.runs],
         "updates": [run["updates"] for run in policy.runs],
         "frames": [run["frames"] for run in policy.runs],
-        "eval_curves": [{"train_s": run["train_s"], "eval_reward": run["eval_reward"]} for run in policy.runs],
+        "commits": [run["commit"] for run in policy.runs],
+        "eval_curves": [{"frames": run["curve_frames"], "eval_reward": run["eval_reward"]} for run in policy.runs],
     }
 
 
@@ -834,21 +829,25 @@ def claims_table(claims: list[dict[str, Any]]) -> list[str]:
 def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
     """How long each learning policy trained and what stopped it, as results.md lines."""
     lines = [
-        "What ended each run: `plateau` (the criterion of `plateau_window`), `max_wall_s` (the time budget) or "
-        "`total_frames`.",
+        "What ended each run: `plateau` (the criterion of `plateau_window`) or `total_frames` (its frame cap). "
+        "Seconds are those of the machine that trained the run (one thread, other runs beside it): information, "
+        "not a result.",
         "",
-        "| policy | runs at plateau | training s per run (mean, range) | updates per run (mean) | final evaluations (mean of last window) |",
-        "|---|---|---|---|---|",
+        "| policy | runs at plateau | frame cap | frames per run (mean, range) | updates per run (mean) | "
+        "training s per run (mean) | final evaluations (mean of last window) |",
+        "|---|---|---|---|---|---|---|",
     ]
     window = cfg.plateau_window or 1
     for p in (p for p in policies if p.kind == "learning"):
         summary = plateau_summary(p)
         seconds = [s for s in summary["train_s"] if s is not None]
+        frames = summary["frames"]
         tails = [float(np.mean(run["eval_reward"][-window:])) for run in p.runs if run["eval_reward"]]
         lines.append(
-            f"| {p.label} | {summary['runs_at_plateau']}/{summary['runs']} | "
-            + (f"{np.mean(seconds):.0f} ({min(seconds):.0f}–{max(seconds):.0f})" if seconds else "—")
-            + f" | {np.mean(summary['updates']):.0f} | "
+            f"| {p.label} | {summary['runs_at_plateau']}/{summary['runs']} | {cfg.frame_caps.get(p.id, cfg.total_frames)} | "
+            f"{np.mean(frames):.0f} ({min(frames)}–{max(frames)}) | {np.mean(summary['updates']):.0f} | "
+            + (f"{np.mean(seconds):.0f}" if seconds else "—")
+            + " | "
             + ", ".join(f"{t:+.0f}" for t in tails)
             + " |"
         )
@@ -861,42 +860,34 @@ def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
 def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, Any]:
     torch.set_num_threads(cfg.threads)
     out_dir.mkdir(parents=True, exist_ok=True)
+    store = Path(cfg.store_dir)
+    store = store if store.is_absolute() else REPO / store
     start = time.perf_counter()
-    runs = plan_runs(cfg, out_dir)
-    log.info(
-        "%d runs (%s × seeds %s, %d frames each) into %s",
-        len(runs),
-        ", ".join(cfg.algorithms),
-        list(cfg.seeds),
-        cfg.total_frames,
-        out_dir,
-    )
-    jobs = cfg.jobs or max(1, (os.cpu_count() or 1) // cfg.threads)
-    log.info("%d subprocesses at a time, %d torch thread(s) each", jobs, cfg.threads)
-    with ThreadPoolExecutor(max_workers=jobs) as pool:  # the work is in subprocesses; threads just wait
-        training = dict(
-            zip([run.name for run in runs], pool.map(lambda run: train(run, cfg, out_dir), runs), strict=True)
-        )
-        evaluations = dict(
-            zip([run.name for run in runs], pool.map(lambda run: evaluate_run(run, cfg, out_dir), runs), strict=True)
-        )
-    baselines = evaluate_baselines(baseline_env(runs, cfg), cfg)
-    policies = collect(cfg, runs, evaluations, baselines)
+    runs = plan_runs(cfg)
+    log.info("%d runs (%s × seeds %s) into the store %s", len(runs), ", ".join(cfg.algorithms), list(cfg.seeds), store)
+    if not cfg.report_only:
+        train_all(cfg, runs, out_dir, store)
+    records = read_runs(runs, store)
+    baselines = baseline_records(cfg, env_of(records), store, train=not cfg.report_only)
+    return report(cfg, records, baselines, out_dir, overrides, start)
+
+
+def report(
+    cfg: Fig2Config,
+    records: dict[str, dict[str, Any]],
+    baselines: dict[str, list[dict[str, Any]]],
+    out_dir: Path,
+    overrides: str,
+    start: float,
+) -> dict[str, Any]:
+    """Statistics, figures and tables of the study, from its store records alone."""
+    policies = collect(cfg, records, baselines)
     rng = np.random.default_rng(cfg.stats_seed)
     curves = learning_curves(policies, cfg, rng)
     stats = statistics(policies, cfg, rng)
-    timings = {
-        name: {
-            "trained_now": t["trained"],
-            "pipeline_wall_s": t.get("wall_s"),
-            "train_loop_wall_s": json.loads((run.run_dir / "eval_summary.json").read_text())["wall_time_s"],
-        }
-        for run in runs
-        for name, t in [(run.name, training[run.name])]
-    }
     figures = plot_figures(policies, curves, stats, cfg, out_dir)
     claims = paper_claims(policies, stats)
-    write_tables(policies, curves, stats, cfg, out_dir, {"overrides": overrides, "timings": timings, "claims": claims})
+    write_tables(policies, curves, stats, cfg, out_dir, {"overrides": overrides, "claims": claims})
     log.info(
         "wrote %s, results.csv, results.json, results.md and %d figures in %.0f s",
         out_dir,
@@ -912,7 +903,9 @@ def main(cfg: DictConfig) -> None:
 
     config = OmegaConf.to_object(cfg)
     assert isinstance(config, Fig2Config)
-    overrides = " ".join(HydraConfig.get().overrides.task)
+    # What defines the study, for "Regenerate with": not where it writes or how it is dispatched.
+    where = ("out_dir", "store_dir", "report_only", "launcher", "launcher_overrides", "jobs")
+    overrides = " ".join(o for o in HydraConfig.get().overrides.task if o.split("=", 1)[0].lstrip("+~") not in where)
     run_pipeline(config, Path(config.out_dir).resolve(), overrides)
 
 

@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 sys.path.insert(0, str(REPO))
-from experiments.paper_fig2 import Fig2Config, check_settings, plan_runs
+from experiments.paper_fig2 import Fig2Config, plan_runs
 
 FIG2_CONF = REPO / "conf" / "fig2"
 OUTPUTS = (
@@ -27,7 +27,7 @@ OUTPUTS = (
     "results.csv",
     "results.json",
     "results.md",
-    "paper_fig2.log",
+    "plan.json",
 )
 
 
@@ -39,13 +39,13 @@ def compose_fig2(overrides: list[str]) -> Fig2Config:
 
 
 @pytest.mark.parametrize("profile", ["tiny", "quick", "full", "converged"])
-def test_every_profile_composes_and_plans_identical_budgets(profile, tmp_path):
+def test_every_profile_composes_and_plans_identical_budgets(profile):
     config = compose_fig2([f"profile={profile}"])
     assert config.name == f"paper_fig2-{profile}" + ("-paper" if profile == "converged" else "")
-    runs = plan_runs(config, tmp_path)
+    runs = plan_runs(config)
     assert len(runs) == len(config.algorithms) * len(config.seeds)
     for run in runs:
-        assert f"train.total_frames={config.total_frames}" in run.overrides
+        assert f"train.total_frames={config.frame_caps.get(run.variant, config.total_frames)}" in run.overrides
         assert f"logger.group={config.name}" in run.overrides and "threads=1" in run.overrides
     if profile != "tiny":
         assert len(config.seeds) >= (3 if profile == "quick" else 5)
@@ -55,18 +55,22 @@ def test_every_profile_composes_and_plans_identical_budgets(profile, tmp_path):
         assert {"algo=sac", "model.actor=performer"} <= set(by_name["sac_performer_s0"])
 
 
-def test_the_converged_profile_stops_runs_at_a_plateau_or_budget_in_either_observation_mode(tmp_path):
+def test_the_converged_profile_stops_runs_at_a_plateau_or_frame_cap_in_either_observation_mode():
     for observation in ("paper", "rich"):
         config = compose_fig2(["profile=converged", f"observation={observation}"])
         assert config.name == f"paper_fig2-converged-{observation}" and config.eval_episodes >= 32
-        for run in plan_runs(config, tmp_path):
-            assert {f"env.observation={observation}", "regime=parallel", "train.max_wall_s=180.0"} <= set(run.overrides)
+        assert config.store_dir == f"experiments/results/store/paper_fig2-converged-{observation}"
+        for run in plan_runs(config):
+            assert {f"env.observation={observation}", "regime=parallel"} <= set(run.overrides)
             assert {"train.plateau_window=5", "train.plateau_tolerance=10.0"} <= set(run.overrides)
+            # nothing in a study's budget counts seconds
+            assert not any("wall" in o or o.endswith("_s") for o in run.overrides), run.overrides
+            assert any(o.startswith("train.eval_every_frames=") for o in run.overrides)
     with pytest.raises(ValueError, match="observation='markov'"):
         compose_fig2(["profile=converged", "observation=markov"])
 
 
-def test_learning_curves_hold_a_stopped_run_only_for_held_out_evaluations():
+def test_learning_curves_hold_a_stopped_runs_last_evaluation():
     from experiments.paper_fig2 import Policy, learning_curves
 
     short = (np.array([0.0, 10.0]), np.array([0.0, 10.0]))  # stopped at 10 s
@@ -76,9 +80,6 @@ def test_learning_curves_hold_a_stopped_run_only_for_held_out_evaluations():
     evaluations = learning_curves([policy], Fig2Config(curve_key="eval/episode_reward", curve_points=3), rng)
     assert evaluations["steps"] == [0.0, 10.0, 20.0]  # to the longest run; the short one keeps its 10
     assert evaluations["policies"]["p"]["mean"] == pytest.approx([0.0, 15.0, 25.0])
-    training = learning_curves([policy], Fig2Config(curve_points=3), rng)
-    assert training["steps"] == [0.0, 5.0, 10.0]  # training episodes: only the range both runs cover
-    assert training["policies"]["p"]["mean"] == pytest.approx([0.0, 7.5, 15.0])
 
 
 def test_a_typo_in_the_pipeline_config_fails_at_composition():
@@ -92,20 +93,23 @@ def test_zero_parallel_jobs_fail_at_composition():
 
 
 @pytest.mark.slow
-def test_tiny_profile_runs_end_to_end_and_reuses_its_runs(tmp_path):
+def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_path):
     out = tmp_path / "fig2"
     args = ["profile=tiny", f"out_dir={out}"]
-    first = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=240)
+    first = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=300)
     assert first.returncode == 0, first.stderr[-3000:]
     for name in OUTPUTS:
         assert (out / name).exists(), name
     results = json.loads((out / "results.json").read_text())
     policies = results["policies"]
     assert {"sac_pp", "sac", "random", "hover", "sweep", "greedy", "tour"} <= set(policies)
+    store = out / "store"
     for run in ("sac_pp_s0", "sac_pp_s1", "sac_s0", "sac_s1"):
-        assert (out / "runs" / run / "eval_summary.json").exists()
-        evaluation = json.loads((out / "runs" / run / "evaluation" / "eval_summary.json").read_text())
-        assert evaluation["eval_seed"] == 20_250_702 and len(evaluation["per_episode"]["episode_reward"]) == 4
+        record = json.loads((store / f"{run}.json").read_text())
+        assert record["held_out"]["eval_seed"] == 20_250_702 and record["held_out"]["episodes"] == 4
+        assert record["stopped"] == "plateau" and record["frames"] == record["curve"]["frames"][-1]
+        assert len(record["curve"]["frames"]) == len(record["curve"]["train_s"]) == 2
+        assert record["commit"] and record["golden"] and record["config"]["seed"] == record["seed"]
     for policy_id in policies:
         assert (out / "trajectories" / f"{policy_id}.png").exists()
     assert len(results["learning_curves"]["steps"]) == 10 and set(results["learning_curves"]["policies"]) == {
@@ -126,17 +130,24 @@ def test_tiny_profile_runs_end_to_end_and_reuses_its_runs(tmp_path):
     table = (out / "results.md").read_text()
     assert "| SAC-PP | learning | 2 |" in table and "| Tour | baseline | 1 |" in table
 
-    stamps = {p: p.stat().st_mtime_ns for p in sorted((out / "runs").glob("*/**/eval_summary.json"))}
-    again = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=120)
+    # Started again, every run is reused from the store, and the outputs come out the same.
+    stamps = {p: p.stat().st_mtime_ns for p in sorted(store.glob("*.json"))}
+    again = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=200)
     assert again.returncode == 0, again.stderr[-3000:]
-    log = again.stdout + again.stderr
-    assert log.count("reusing ") == 8 and "training " not in log  # 4 runs and their 4 evaluations
-    assert stamps == {p: p.stat().st_mtime_ns for p in stamps}, "a finished run or evaluation was redone"
+    assert (out / "logs" / "dispatch.log").read_text().count("reusing its record") == 4
+    assert stamps == {p: p.stat().st_mtime_ns for p in stamps}, "a finished run was redone"
+    assert (out / "results.md").read_text() == table
 
-    # A finished run is never reused for other settings.
-    changed = plan_runs(compose_fig2([*args, "total_frames=512"]), out)[0]
-    with pytest.raises(RuntimeError, match="other settings"):
-        check_settings(changed)
+    # The report from the store alone, in another folder, needs no run folder.
+    elsewhere = tmp_path / "report"
+    only = run_cli(
+        "experiments.paper_fig2",
+        ["profile=tiny", f"out_dir={elsewhere}", f"store_dir={store}", "report_only=true"],
+        cwd=REPO,
+        timeout=200,
+    )
+    assert only.returncode == 0, only.stderr[-3000:]
+    assert not (elsewhere / "runs").exists() and (elsewhere / "results.md").read_text() == table
 
 
 def test_the_paper_claims_are_checked_against_the_means():
@@ -162,23 +173,3 @@ def test_the_paper_claims_are_checked_against_the_means():
     # highest reward, data, fairness; energy comparable; PPO least energy; TD3+PPO weakest; PER, Performer
     assert verdicts == [True, True, False, False, False, True, True, False]
     assert all(c["holds"] is None for c in paper_claims(policies[:1], stats)[3:])  # not trained: not checked
-
-
-@pytest.mark.parametrize(("max_wall_s", "resumed"), [(None, True), (180.0, False)])
-def test_an_interrupted_run_resumes_unless_it_has_a_time_budget(tmp_path, monkeypatch, max_wall_s, resumed):
-    """A resumed run with a time budget would get the whole budget again, so it trains anew."""
-    import experiments.paper_fig2 as fig2
-    from uavbls.checkpoint import manifest_path
-
-    config = compose_fig2(["profile=tiny", f"max_wall_s={max_wall_s if max_wall_s else 'null'}"])
-    run = plan_runs(config, tmp_path)[0]
-    manifest = manifest_path(run.run_dir / "checkpoints", "latest")
-    manifest.parent.mkdir(parents=True)
-    manifest.write_text("{}")  # an interrupted run: a checkpoint, no eval_summary.json
-    OmegaConf.save(OmegaConf.create(run.overrides), run.run_dir / "overrides.yaml")
-    calls = []
-    monkeypatch.setattr(fig2, "run_cli", lambda module, args, cfg, log_path: calls.append(args) or 1.0)
-    result = fig2.train(run, config, tmp_path)
-    assert result.get("resumed", False) is resumed
-    assert (f"resume={run.run_dir}" in calls[0]) is resumed and len(calls) == 1
-    assert run.run_dir.exists() is resumed  # a retrained run starts from an empty folder

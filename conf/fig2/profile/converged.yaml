@@ -1,43 +1,46 @@
 # @package _global_
 # The paper's comparison among trained policies (docs/results.md): all 7 learning policies × 5 seeds
 # in the massively parallel regime that FAST-LEARN settled for each learner (conf/regime/), each run
-# trained until its held-out evaluation reward has flattened or its time budget is spent, then
-# evaluated with the non-learning policies on the same 32 held-out episodes.
+# trained until its held-out evaluation reward has flattened or its frame cap is reached, then
+# evaluated with the non-learning policies on the same 32 held-out episodes. Every budget counts
+# frames, never seconds: the same run gives the same numbers on any machine and under any load.
 #
 # Plateau criterion (uavbls.stats.plateau_reached, every run's own evaluations on its 16 held-out
-# episodes, about every 10–20 s of training): the mean of the last 5 evaluations exceeds the mean
-# of the 5 before them by less than 10 reward units (3 % of the Tour–random gap of ≈ 330): more
-# training no longer raises it, and the last 5 lie within a standard deviation of 10 (a curve that
-# swings is not flat on average). A fall stops a run too; it is evaluated as it is and plateaus.png
-# shows its curve.
-# Budget: at most 180 s of training per run (evaluations excluded), two runs at a time with one
-# thread each: ≤ 60 minutes per observation mode on the project's 2-core CPU. A run that reaches
-# the budget first is reported as such (results.md, plateaus.png), not as converged.
+# episodes, taken every algo_overrides' eval_every_frames): the mean of the last 5 evaluations exceeds
+# the mean of the 5 before them by less than 10 reward units (3 % of the Tour–random gap of ≈ 330),
+# and the last 5 lie within a standard deviation of 10 (a curve that swings is not flat on average).
+# A fall stops a run too; it is evaluated as it is and plateaus.png shows its curve.
+#
+# Runs go through the results store (experiments/results/store/<name>/): a finished run is reused on
+# any machine while its config and its learner's golden fingerprint match, so the study can be
+# stopped, committed and continued elsewhere. `launcher=slurm_cluster` spreads it over a cluster.
 #
 # `observation=paper` (the default) is the paper's state; `observation=rich` the Markov one that
-# FAST-LEARN found learners need (a second figure, in its own folder).
+# FAST-LEARN found learners need (a second study, in its own store folder).
 name: paper_fig2-converged-${observation}
 seeds: [0, 1, 2, 3, 4]
-total_frames: 1_000_000_000  # never reached: the plateau or max_wall_s ends each run, as in bench_quality
-max_wall_s: 180
+# Frame caps. Off-policy learners: 3000 collected batches of 1024 (24 000 updates); SAC-PP was still
+# rising at 1.6·10⁶ frames in experiments/results/curves_sac_pp_long.json. PPO: 1536 rollouts of
+# 32 768 (6144 updates); it flattened near 2.3·10⁷ frames in curves_ppo_long.json.
+total_frames: 3_072_000
+frame_caps:
+  ppo: 50_331_648
 plateau_window: 5
 plateau_tolerance: 10.0
 curve_key: eval/episode_reward
-curve_axis: train_s
+curve_axis: frames
 eval_episodes: 32
 curve_points: 60
 train_overrides:
   - regime=parallel
   - eval.episodes=16
-  - train.checkpoint_every_frames=1_000_000_000  # the final checkpoint only: runs are short
-  - train.checkpoint_replay=false  # an interrupted run trains again from the start (paper_fig2.train)
+  - train.checkpoint_every_frames=524_288  # resumable: a run killed mid-way continues from here, bit for bit
   - train.plots=false
-# An evaluation every ≈ 7–15 s of training, so that the 2 × 5 evaluations of the criterion fit the
-# budget well before its end: SAC ≈ 8 s, SAC-PP and SAC+Performer ≈ 14 s, TD3 ≈ 7 s, TQC ≈ 10 s
-# (0.26 s per update), PPO ≈ 7 s (4 rollouts).
+# Evaluation cadence in frames: 50 collected batches (400 updates) for the off-policy learners, 8
+# rollouts (32 updates) for PPO.
 algo_overrides:
-  sac_pp: [train.eval_every_frames=20_480]
-  sac: [train.eval_every_frames=20_480]
-  td3: [train.eval_every_frames=20_480]
-  tqc: [train.eval_every_frames=5_120]
-  ppo: [train.eval_every_frames=131_072]
+  sac_pp: [train.eval_every_frames=51_200]
+  sac: [train.eval_every_frames=51_200]
+  td3: [train.eval_every_frames=51_200]
+  tqc: [train.eval_every_frames=51_200]
+  ppo: [train.eval_every_frames=262_144]

@@ -3,6 +3,7 @@
 # 2 algorithms × 2 seeds × 256 frames of a 4-sensor, 20-slot env with small networks
 # (the TINY settings of tests/conftest.py). Its numbers mean nothing.
 name: paper_fig2-tiny
+store_dir: ${out_dir}/store
 algorithms: [sac_pp, sac]
 seeds: [0, 1]
 total_frames: 256
@@ -11,11 +12,11 @@ eval_episodes: 4
 curve_points: 10
 n_boot: 300
 # The converged profile's machinery: the plateau stop (any change is below 1e9, so a run stops at
-# its 2nd evaluation) and the held-out evaluation curve against seconds of training.
+# its 2nd evaluation), the held-out evaluation curve, and a store of its own beside its outputs.
 plateau_window: 1
 plateau_tolerance: 1e9
 curve_key: eval/episode_reward
-curve_axis: train_s
+curve_axis: frames
 train_overrides:
   - regime=per_frame  # the budgets below are counted in per-frame batches
   - env.n_sensors=4

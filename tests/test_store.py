@@ -1,0 +1,124 @@
+"""The results store, the golden runs that retire its records, and study runs dispatched by
+Hydra's launchers (submitit's local executor here, as on a SLURM cluster)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import REPO, TINY, TINY_ALGO
+
+from uavbls.golden import GOLDEN_FILE, fingerprint, golden_numbers, read_golden
+from uavbls.store import NON_DEFINING, read_record, read_study, run_key, stale_reason, write_record
+from uavbls.study import compose_train_config, dispatch, write_plan
+
+
+def test_the_key_ignores_only_settings_that_cannot_move_a_number():
+    base = compose_train_config(["algo=sac"])
+    key = run_key(base)
+    same = ["logger=none", "run_name=x", "train.progress=false", "train.plots=false", "train.checkpoint_every_frames=7"]
+    assert run_key(compose_train_config(["algo=sac", *same])) == key
+    for moved in ("seed=1", "train.total_frames=2048", "algo.lr_actor=0.001", "env.observation=paper", "threads=2"):
+        assert run_key(compose_train_config(["algo=sac", moved])) != key, moved
+    assert {"logger", "run_name", "train.progress"} <= set(NON_DEFINING)
+
+
+def test_a_record_is_reused_only_with_its_key_and_its_learners_golden_fingerprint(tmp_path):
+    path = tmp_path / "study" / "sac_s0.json"
+    assert stale_reason(read_record(path), key="k", golden="g") == "no record"
+    write_record(path, {"key": "k", "golden": "g", "frames": 3})
+    record = read_record(path)
+    assert record is not None and record["frames"] == 3 and record["schema"] == 1
+    assert stale_reason(record, key="k", golden="g") is None
+    assert "config differs" in stale_reason(record, key="other", golden="g")
+    assert "retired" in stale_reason(record, key="k", golden="moved")
+    assert list(read_study(path.parent)) == ["sac_s0"] and not list(path.parent.glob("*.partial"))
+
+
+def test_a_damaged_record_is_an_error_that_names_the_file(tmp_path):
+    path = tmp_path / "run.json"
+    path.write_text('{"key": ')
+    with pytest.raises(ValueError, match=r"run\.json is not a valid results record"):
+        read_record(path)
+
+
+def test_every_study_learner_has_a_golden_entry_with_its_overrides():
+    from omegaconf import OmegaConf
+
+    variants = OmegaConf.load(REPO / "conf" / "fig2" / "paper_fig2.yaml").variants
+    golden = read_golden()["learners"]
+    assert {name: list(v.overrides) for name, v in variants.items()} == {
+        name: golden[name]["overrides"] for name in variants
+    }
+
+
+@pytest.mark.parametrize("learner", sorted(read_golden()["learners"]))
+def test_the_golden_runs_give_the_committed_fingerprints(learner):
+    """A change that moves a tiny run's numbers fails here. If it was meant, run
+    ``python -m uavbls.golden --write`` and commit: the studies then retrain that learner."""
+    entry = read_golden()["learners"][learner]
+    assert fingerprint(entry["overrides"]) == entry["fingerprint"], (
+        f"{learner}'s golden run moved: its records in the store are retired once {GOLDEN_FILE.name} is rewritten "
+        "(python -m uavbls.golden --write)"
+    )
+
+
+def test_a_run_gives_the_same_numbers_on_a_loaded_machine():
+    """Budgets count frames and evaluations happen at fixed frames, so load changes no number:
+    the same tiny run, once alone and once beside two processes that keep every core busy."""
+    quiet = golden_numbers(["algo=sac", "train.plateau_window=1", "train.plateau_tolerance=1e9"], "paper")
+    burners = [
+        subprocess.Popen([sys.executable, "-c", "import time\nend = time.time() + 120\nwhile time.time() < end: pass"])
+        for _ in range(2)
+    ]
+    try:
+        loaded = golden_numbers(["algo=sac", "train.plateau_window=1", "train.plateau_tolerance=1e9"], "paper")
+    finally:
+        for burner in burners:
+            burner.kill()
+    assert loaded == quiet and quiet["metrics"] and quiet["updates"] > 0
+
+
+@pytest.mark.slow
+def test_study_runs_dispatched_by_submitit_local_executor_write_records_and_are_reused(tmp_path):
+    overrides = ["algo=sac", *TINY, *TINY_ALGO["default"], "regime=per_frame", "threads=1", "device=cpu"]
+    runs = {
+        f"sac_s{seed}": {"variant": "sac", "seed": seed, "overrides": [*overrides, f"seed={seed}"]} for seed in (0, 1)
+    }
+    plan = {
+        "study": "dispatch-test",
+        "store": str(tmp_path / "store"),
+        "work_dir": str(tmp_path / "work"),
+        "threads": 1,
+        "commit": "test",
+        "eval": {"episodes": 3, "seed": 5, "checkpoint": "latest"},
+        "golden": {"sac": "fingerprint-of-sac"},
+        "runs": runs,
+    }
+    plan_path = write_plan(tmp_path / "plan.json", plan)
+    dispatch(plan_path, list(runs), launcher="submitit_local", launcher_overrides=["hydra.launcher.timeout_min=10"])
+    records = read_study(tmp_path / "store")
+    assert sorted(records) == ["sac_s0", "sac_s1"]
+    for name, record in records.items():
+        assert record["seed"] == runs[name]["seed"] and record["golden"] == "fingerprint-of-sac"
+        assert record["held_out"]["episodes"] == 3 and record["held_out"]["eval_seed"] == 5
+        assert record["frames"] == 256 and record["curve"]["frames"] == [128, 256]
+    assert (tmp_path / "work" / "launcher" / ".submitit").is_dir()  # submitit ran them
+    assert records["sac_s0"]["held_out"]["per_episode"] != records["sac_s1"]["held_out"]["per_episode"]
+    # Dispatched again, both are reused; a moved golden fingerprint retires them.
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "store").glob("*.json")}
+    dispatch(plan_path, list(runs), launcher="joblib", jobs=2)
+    assert stamps == {p: p.stat().st_mtime_ns for p in stamps}
+    assert (tmp_path / "work" / "logs" / "dispatch.log").read_text().count("reusing its record") == 2
+    plan["golden"]["sac"] = "moved"
+    write_plan(plan_path, plan)
+    dispatch(plan_path, ["sac_s0"], launcher="basic")
+    assert read_study(tmp_path / "store")["sac_s0"]["golden"] == "moved"
+    assert stamps[tmp_path / "store" / "sac_s1.json"] == (tmp_path / "store" / "sac_s1.json").stat().st_mtime_ns
+
+
+def test_the_golden_file_names_itself_in_the_store():
+    assert GOLDEN_FILE == REPO / "experiments" / "results" / "store" / "golden.json"
+    assert json.loads(GOLDEN_FILE.read_text())["learners"]

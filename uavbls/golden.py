@@ -1,0 +1,115 @@
+"""Golden runs: a tiny training run per learner whose numbers, hashed, say whether code moved them.
+
+``python -m uavbls.golden`` trains each learner of ``experiments/results/store/golden.json`` for a
+few hundred frames of a 4-sensor env, on the paper's state and on the rich one, with one thread,
+and hashes every logged number (timings excluded) and the final evaluation. A refactor leaves
+each fingerprint bit-identical; a change that moves a number changes its learner's fingerprint,
+which retires that learner's records in the results store (``uavbls.store``). The test suite
+recomputes them (tests/test_store.py) and fails on a moved one; after a deliberate change,
+``python -m uavbls.golden --write`` commits the new fingerprints and the studies retrain what moved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from uavbls.store import digest
+
+REPO = Path(__file__).resolve().parents[1]
+GOLDEN_FILE = REPO / "experiments" / "results" / "store" / "golden.json"
+
+# The tiny run every fingerprint is taken on. Never change it: every record would retire.
+SETTINGS = [
+    "regime=per_frame",
+    "env.n_sensors=4",
+    "env.horizon_slots=20",
+    "train.n_envs=4",
+    "train.total_frames=256",
+    "train.eval_every_frames=128",
+    "train.checkpoint_every_frames=1_000_000",
+    "train.progress=false",
+    "train.plots=false",
+    "eval.episodes=2",
+    "model.actor_hidden=[32,32]",
+    "model.critic_hidden=[32,32]",
+    "model.d_model=16",
+    "model.n_heads=2",
+    "model.n_features=8",
+    "replay.capacity=10000",
+    "logger=csv",
+    "device=cpu",
+    "threads=1",
+    "seed=0",
+]
+SETTINGS_BY_ALGO = {
+    "ppo": ["algo.frames_per_batch=64", "algo.minibatch_size=32", "algo.epochs=2"],
+    "default": ["algo.frames_per_batch=32", "algo.batch_size=32", "algo.init_random_frames=64"],
+}
+OBSERVATIONS = ("paper", "rich")
+
+
+def algo_of(overrides: list[str]) -> str:
+    return next((o.split("=", 1)[1] for o in overrides if o.startswith("algo=")), "sac_pp")
+
+
+def golden_numbers(overrides: list[str], observation: str) -> dict[str, Any]:
+    """Every number a tiny run of ``overrides`` logs (timings excluded) and its final evaluation."""
+    from uavbls.loggers import read_metrics
+    from uavbls.study import compose_train_config
+    from uavbls.train import Training
+
+    settings = [*SETTINGS, *SETTINGS_BY_ALGO.get(algo_of(overrides), SETTINGS_BY_ALGO["default"])]
+    cfg = compose_train_config([*overrides, *settings, f"env.observation={observation}"])
+    threads = torch.get_num_threads()
+    with tempfile.TemporaryDirectory() as folder:
+        try:
+            result = Training(cfg, Path(folder) / "run").run()
+        finally:
+            torch.set_num_threads(threads)
+        metrics = [
+            {k: v for k, v in row.items() if not k.startswith("time/")} for row in read_metrics(Path(folder) / "run")
+        ]
+    return {"metrics": metrics, "final": result["metrics"], "frames": result["frames"], "updates": result["updates"]}
+
+
+def fingerprint(overrides: list[str]) -> str:
+    """The learner's fingerprint: the hash of its tiny runs' numbers on both states."""
+    return digest({observation: golden_numbers(overrides, observation) for observation in OBSERVATIONS})
+
+
+def read_golden(path: Path = GOLDEN_FILE) -> dict[str, Any]:
+    return json.loads(path.read_text())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m uavbls.golden", description=__doc__.splitlines()[0])
+    parser.add_argument("--write", action="store_true", help="write the recomputed fingerprints to the golden file")
+    parser.add_argument("--file", type=Path, default=GOLDEN_FILE)
+    parser.add_argument("learners", nargs="*", help="learners to recompute (default: all in the file)")
+    args = parser.parse_args(argv)
+    golden = read_golden(args.file)
+    moved = []
+    for name, entry in golden["learners"].items():
+        if args.learners and name not in args.learners:
+            continue
+        now = fingerprint(entry["overrides"])
+        status = "unchanged" if now == entry["fingerprint"] else f"MOVED (was {entry['fingerprint']})"
+        print(f"{name:<16}{now}  {status}")
+        if now != entry["fingerprint"]:
+            moved.append(name)
+            entry["fingerprint"] = now
+    if args.write:
+        args.file.write_text(json.dumps(golden, indent=1) + "\n")
+        print(f"wrote {args.file}: the records of {moved or 'no learner'} are retired")
+    return 1 if moved and not args.write else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""The results store: one small, self-describing JSON record per finished study run.
+
+A study (``experiments.paper_fig2``, ``experiments.transfer_study``) keeps its records in
+``<store>/<study>/<run>.json`` (by default under ``experiments/results/store/``, committed as runs
+finish) and regenerates its report, tables and figures from them alone. A record holds what the
+run was (its resolved config, commit, seed), how it ended (stop reason, frames, updates), its
+evaluation curve against frames and against seconds of training, and its scores on the study's
+held-out episodes. Checkpoints and replay stay in the run folder, outside git.
+
+A record is reused only while it still describes what the code would train now:
+
+- its **key**, a hash of the resolved training config without the settings that cannot change a
+  number (logger, run name, progress bar, plots, checkpoint cadence), matches the planned run's;
+- its **golden fingerprint** matches the committed one of its learner (``uavbls.golden``): a code
+  change that moves a tiny training run's numbers changes that fingerprint and so retires every
+  record of that learner, while a refactor that moves none keeps them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+SCHEMA = 1
+# Settings that do not change what a run learns or scores: a record may differ in them.
+NON_DEFINING = (
+    "logger",
+    "run_name",
+    "resume",
+    "overwrite",
+    "train.progress",
+    "train.plots",
+    "train.checkpoint_every_frames",
+    "train.checkpoint_replay",
+)
+
+
+def defining_config(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
+    """The resolved training config less ``NON_DEFINING``: what a run's numbers depend on."""
+    container = (
+        OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else json.loads(json.dumps(cfg))
+    )
+    assert isinstance(container, dict)
+    for dotted in NON_DEFINING:
+        *parents, leaf = dotted.split(".")
+        node: Any = container
+        for part in parents:
+            node = node.get(part, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict):
+            node.pop(leaf, None)
+    return container
+
+
+def digest(value: Any) -> str:
+    """A short, stable hash of a JSON-serialisable value (keys sorted)."""
+    return hashlib.sha256(json.dumps(value, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+def run_key(cfg: DictConfig | dict[str, Any]) -> str:
+    """The key of a training run: its defining config (seed and budget included), hashed."""
+    return digest(defining_config(cfg))
+
+
+def git_commit(repo: Path) -> str:
+    """``HEAD``'s commit, with ``+dirty`` when tracked files differ from it; ``unknown`` outside git."""
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo, capture_output=True, text=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+def read_record(path: Path) -> dict[str, Any] | None:
+    """The record at ``path``, or None if there is none; a damaged one is an error naming the file."""
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not a valid results record ({error}); delete it to train that run again") from None
+    if not isinstance(record, dict) or record.get("schema") != SCHEMA:
+        raise ValueError(f"{path} is not a results record of schema {SCHEMA}; delete it to train that run again")
+    return record
+
+
+def stale_reason(record: dict[str, Any] | None, *, key: str, golden: str | None) -> str | None:
+    """Why ``record`` cannot stand for the planned run (None: it can be reused)."""
+    if record is None:
+        return "no record"
+    if record["key"] != key:
+        return f"its config differs (key {record['key']} instead of {key})"
+    if golden is not None and record.get("golden") != golden:
+        return f"retired: the learner's golden run moved (fingerprint {record.get('golden')} instead of {golden})"
+    return None
+
+
+def write_record(path: Path, record: dict[str, Any]) -> None:
+    """Write ``record`` atomically: a reader never sees half a file, even if the writer dies."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(f".{os.getpid()}.partial")
+    partial.write_text(json.dumps({"schema": SCHEMA, **record}, indent=1, sort_keys=False) + "\n")
+    partial.replace(path)
+
+
+def read_study(folder: Path) -> dict[str, dict[str, Any]]:
+    """Every record of a study's folder, by run name."""
+    return {path.stem: record for path in sorted(folder.glob("*.json")) if (record := read_record(path)) is not None}
+
+
+def eval_curve(metrics: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """A run's held-out evaluation curve from its ``metrics.jsonl`` rows: against frames, updates
+    and seconds of training (``time/train_s``: information only, no result depends on it)."""
+    rows = [r for r in metrics if "eval/episode_reward" in r]
+    keys = sorted({k for r in rows for k in r if k.startswith("eval/") and not k.endswith("_std")})
+    return {
+        "frames": [int(r["step"]) for r in rows],
+        "updates": [int(r.get("train/updates", 0)) for r in rows],
+        "train_s": [float(r.get("time/train_s", float("nan"))) for r in rows],
+        **{k: [float(r.get(k, float("nan"))) for r in rows] for k in keys},
+    }

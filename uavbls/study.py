@@ -1,0 +1,218 @@
+"""Study runs dispatched by Hydra's launchers, each trained once and kept in the results store.
+
+A study (``experiments.paper_fig2``, ``experiments.transfer_study``) writes a *plan*: a JSON file
+naming every run with its ``uavbls.train`` overrides, the held-out episodes it is scored on, the
+store folder and the committed golden fingerprints. It then launches
+
+    python -m uavbls.study -m plan=<plan.json> run=<name>,<name>,... hydra/launcher=<launcher>
+
+so that Hydra's launcher plugins spread the runs: ``joblib`` over local lanes, ``submitit_local``
+over a local pool, ``submitit_slurm`` (``conf/hydra/launcher/slurm_cluster.yaml``) over a SLURM
+cluster. Each job trains or reuses its one run (:func:`train_or_reuse`): a record in the store
+whose key and golden fingerprint match is kept; otherwise the run trains (resuming its own
+unfinished folder, whose name carries the key), is scored on the held-out episodes and writes
+its record. Nothing a record holds depends on wall time or load, except the seconds it reports.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra import compose, initialize_config_dir
+from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.singleton import Singleton
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from uavbls.store import eval_curve, read_record, run_key, stale_reason, write_record
+
+log = logging.getLogger("uavbls.study")
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
+
+
+def compose_train_config(overrides: list[str]) -> DictConfig:
+    """The config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``; it
+    works inside a running Hydra app too (a launcher's job), whose global state it leaves as it was."""
+    from uavbls.schemas import register_configs
+
+    register_configs()
+    saved = Singleton._instances.pop(GlobalHydra, None)
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose("config", overrides=list(overrides))
+    finally:
+        Singleton._instances.pop(GlobalHydra, None)
+        if saved is not None:
+            Singleton._instances[GlobalHydra] = saved
+
+
+# ---------------------------------------------------------------------------- the plan
+def write_plan(path: Path, plan: dict[str, Any]) -> Path:
+    """Write a study's plan (see the module docstring), checking what every job will need."""
+    for field_name in ("study", "store", "work_dir", "threads", "eval", "golden", "runs"):
+        if field_name not in plan:
+            raise ValueError(f"a study plan needs {field_name!r}")
+    for name, spec in plan["runs"].items():
+        missing = {"variant", "seed", "overrides"} - set(spec)
+        if missing:
+            raise ValueError(f"run {name!r} of the plan lacks {sorted(missing)}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(plan, indent=1) + "\n")
+    return path
+
+
+def run_module(module: str, args: list[str], *, threads: int, log_path: Path, timeout_s: float | None = None) -> None:
+    """``python -m <module> <args>`` with ``threads`` torch threads, its output in ``log_path``."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "WANDB_SILENT": "true"}
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "a") as out:
+        out.write(f"$ python -m {module} {' '.join(args)}\n")
+        out.flush()
+        result = subprocess.run(
+            [sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT, env=env, timeout=timeout_s
+        )
+    if result.returncode != 0:
+        tail = log_path.read_text()[-2000:]
+        raise RuntimeError(f"python -m {module} failed (exit {result.returncode}); see {log_path}:\n{tail}")
+
+
+# ---------------------------------------------------------------------------- one job
+def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
+    """Make sure the store holds a current record of run ``name``; returns what was done."""
+    from uavbls.checkpoint import has_checkpoint
+    from uavbls.loggers import read_metrics
+
+    if name not in plan["runs"]:
+        raise ValueError(f"run={name!r} is not in the plan (it has {sorted(plan['runs'])})")
+    spec = plan["runs"][name]
+    record_path = Path(plan["store"]) / f"{name}.json"
+    key = run_key(compose_train_config(spec["overrides"]))
+    golden = plan["golden"].get(spec["variant"])
+    reason = stale_reason(read_record(record_path), key=key, golden=golden)
+    if reason is None:
+        log.info("%s: reusing its record %s", name, record_path)
+        return {"run": name, "action": "reused", "record": str(record_path)}
+    log.info("%s: training (%s)", name, reason)
+    work = Path(plan["work_dir"])
+    run_dir = work / "runs" / f"{name}-{key}"  # the key in the name: a folder only ever holds its own config
+    train_log = work / "logs" / f"{name}-{key}_train.log"
+    threads = int(plan["threads"])
+    start = time.perf_counter()
+    if not (run_dir / "eval_summary.json").exists():
+        if has_checkpoint(run_dir / "checkpoints"):
+            args = [f"resume={run_dir}"]  # resumed runs continue bit for bit (docs/reliability.md)
+        else:
+            shutil.rmtree(run_dir, ignore_errors=True)
+            args = [*spec["overrides"], f"hydra.run.dir={run_dir}"]
+        run_module("uavbls.train", args, threads=threads, log_path=train_log, timeout_s=plan.get("run_timeout_s"))
+    held_out = plan["eval"]
+    shutil.rmtree(run_dir / "evaluation", ignore_errors=True)
+    run_module(
+        "uavbls.evaluate",
+        [
+            f"run_dir={run_dir}",
+            f"episodes={held_out['episodes']}",
+            f"seed={held_out['seed']}",
+            f"checkpoint={held_out.get('checkpoint', 'latest')}",
+            "device=cpu",
+        ],
+        threads=threads,
+        log_path=work / "logs" / f"{name}-{key}_eval.log",
+        timeout_s=plan.get("run_timeout_s"),
+    )
+    trained = json.loads((run_dir / "eval_summary.json").read_text())
+    scored = json.loads((run_dir / "evaluation" / "eval_summary.json").read_text())
+    curve = eval_curve(read_metrics(run_dir))
+    record = {
+        "study": plan["study"],
+        "run": name,
+        "variant": spec["variant"],
+        "seed": spec["seed"],
+        "key": key,
+        "golden": golden,
+        "commit": plan.get("commit", "unknown"),
+        "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "overrides": spec["overrides"],
+        "config": OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")),
+        "stopped": trained.get("stopped", "total_frames"),
+        "frames": trained["frames"],
+        "updates": trained["updates"],
+        "train_s": curve["train_s"][-1] if curve["train_s"] else None,  # information only
+        "wall_s": time.perf_counter() - start,  # information only
+        "curve": curve,
+        "held_out": {
+            "eval_seed": scored["eval_seed"],
+            "episodes": len(scored["per_episode"]["episode_reward"]),
+            "checkpoint": Path(scored["checkpoint"]).stem,
+            "metrics": scored["metrics"],
+            "per_episode": scored["per_episode"],
+            "trajectory": scored["trajectory"],
+        },
+    }
+    write_record(record_path, record)
+    log.info("%s: %s after %d frames; record %s", name, record["stopped"], record["frames"], record_path)
+    return {"run": name, "action": "trained", "record": str(record_path)}
+
+
+def dispatch(
+    plan_path: Path,
+    names: list[str],
+    *,
+    launcher: str = "joblib",
+    jobs: int = 2,
+    launcher_overrides: list[str] | None = None,
+    log_path: Path | None = None,
+) -> None:
+    """Run every named job of the plan through ``hydra/launcher=<launcher>`` and wait for them."""
+    if launcher not in LAUNCHERS:
+        raise ValueError(f"launcher={launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
+    if not names:
+        return
+    plan = json.loads(plan_path.read_text())
+    sweep_dir = Path(plan["work_dir"]) / "launcher"
+    args = [
+        "-m",
+        f"plan={plan_path}",
+        f"run={','.join(names)}",
+        f"hydra.sweep.dir={sweep_dir}",
+        *([f"hydra/launcher={launcher}"] if launcher != "basic" else []),
+        *([f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else []),
+        *(launcher_overrides or []),
+    ]
+    log_path = log_path or Path(plan["work_dir"]) / "logs" / "dispatch.log"
+    run_module("uavbls.study", args, threads=int(plan["threads"]), log_path=log_path)
+
+
+# ---------------------------------------------------------------------------- the Hydra app
+@dataclass
+class StudyJobConfig:
+    """Arguments of ``python -m uavbls.study``: one job per ``run`` of a multirun over run names."""
+
+    plan: str = MISSING  # the study's plan (JSON), written by the study
+    run: str = MISSING  # the name of the run this job trains or reuses
+
+
+ConfigStore.instance().store(name="study_job_schema", node=StudyJobConfig)
+
+
+@hydra.main(config_path="../conf", config_name="study_job", version_base="1.3")
+def main(cfg: DictConfig) -> dict[str, Any]:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", force=True)
+    plan = json.loads(Path(cfg.plan).read_text())
+    return train_or_reuse(plan, str(cfg.run))
+
+
+if __name__ == "__main__":
+    main()
