@@ -152,6 +152,12 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
         "train_s": curve["train_s"][-1] if curve["train_s"] else None,  # information only
         "wall_s": time.perf_counter() - start,  # information only
         "curve": curve,
+        # The reference policies on the curve's own evaluation episodes: the levels that the
+        # frames-to-level measures of convergence speed are read against.
+        "curve_references": {
+            label: {k: v for k, v in summary.items() if not k.endswith("_std")}
+            for label, summary in trained["reference_policies"].items()
+        },
         "held_out": {
             "eval_seed": scored["eval_seed"],
             "episodes": len(scored["per_episode"]["episode_reward"]),
