@@ -23,6 +23,7 @@ import csv
 import json
 import logging
 import os
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,8 +48,8 @@ from uavbls.stats import (
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
-from uavbls.store import digest, git_commit, read_record, read_study, stale_reason, write_record
-from uavbls.study import LAUNCHERS, dispatch, write_plan
+from uavbls.store import digest, git_commit, read_record, read_study, run_key, stale_reason, write_record
+from uavbls.study import LAUNCHERS, compose_config, compose_train_config, dispatch, write_plan
 
 log = logging.getLogger("paper_fig2")
 REPO = Path(__file__).resolve().parents[1]
@@ -60,6 +61,8 @@ PANELS = {
     "fairness": ("(d) Jain fairness at episode end", "fairness", 1.0),
 }
 OBJECTIVE = "episode_reward"
+COLLECTED_SHARE = "collected_share"  # data collected / data the sensors generated in the episode
+METRICS = (OBJECTIVE, *PANELS, COLLECTED_SHARE)
 
 
 @dataclass
@@ -90,6 +93,7 @@ class Fig2Config:
     )
     store_dir: str = "experiments/results/store/${name}"  # the results store's folder of this study (committed)
     report_only: bool = False  # true: regenerate the outputs from the store alone, training nothing
+    docs: str | None = None  # a Markdown file whose generated blocks are re-rendered afterwards (docs/results.md)
     variants: dict[str, VariantConfig] = field(default_factory=dict)  # every known learning policy
     algorithms: list[str] = field(default_factory=list)  # the variants trained, in figure order
     baselines: dict[str, BaselineConfig] = field(default_factory=dict)  # non-learning policies, in figure order
@@ -231,24 +235,33 @@ def train_all(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> N
     )
 
 
-def read_runs(runs: list[Run], store: Path) -> dict[str, dict[str, Any]]:
-    """The store's record of every planned run; one missing is an error naming it."""
+def current_records(runs: list[Run], store: Path) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:
+    """The store's current record of each planned run, and why each other run has none: missing,
+    trained with another config, or retired by its learner's golden run."""
+    golden = read_golden()["learners"]
     records = read_study(store)
-    missing = [run.name for run in runs if run.name not in records]
-    if missing:
-        raise RuntimeError(f"the store {store} has no record of {missing}: train them (report_only=false)")
-    return {run.name: records[run.name] for run in runs}
+    current, pending = {}, {}
+    for run in runs:
+        record = records.get(run.name)
+        key = run_key(compose_train_config(run.overrides))
+        reason = stale_reason(record, key=key, golden=golden[run.variant]["fingerprint"])
+        if reason is None:
+            current[run.name] = record
+        else:
+            pending[run.name] = reason
+    return current, pending
 
 
 # ---------------------------------------------------------------------------- 2. baselines (through the store)
-def env_of(records: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The env config every run was trained on (checked to be one)."""
-    envs = {name: r["config"]["env"] for name, r in records.items()}
-    first = next(iter(envs))
-    for name, env in envs.items():
-        if env != envs[first]:
-            raise RuntimeError(f"runs {first} and {name} were trained on different envs; every policy must share one")
-    return envs[first]
+def study_env(cfg: Fig2Config, records: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The env config every run trains on, from the config of the first planned run; every
+    record's env is checked to be it, so every policy meets the same episodes."""
+    env = OmegaConf.to_container(compose_train_config(plan_runs(cfg)[0].overrides).env, resolve=True)
+    assert isinstance(env, dict)
+    for name, record in records.items():
+        if record["config"]["env"] != env:
+            raise RuntimeError(f"run {name} was trained on another env than the study's; every policy must share one")
+    return env
 
 
 def baseline_fingerprint() -> str:
@@ -339,7 +352,9 @@ def run_curve(record: dict[str, Any], key: str, axis: str) -> tuple[np.ndarray, 
 def collect(cfg: Fig2Config, records: dict[str, dict[str, Any]], baselines: dict[str, list[dict]]) -> list[Policy]:
     policies = []
     for variant_id in cfg.algorithms:
-        mine = [records[f"{variant_id}_s{seed}"] for seed in cfg.seeds]
+        mine = [records[name] for seed in cfg.seeds if (name := f"{variant_id}_s{seed}") in records]
+        if not mine:
+            continue
         policies.append(
             Policy(
                 variant_id,
@@ -358,6 +373,10 @@ def collect(cfg: Fig2Config, records: dict[str, dict[str, Any]], baselines: dict
                         "train_s": r["train_s"],
                         "curve_frames": r["curve"]["frames"],
                         "eval_reward": r["curve"]["eval/episode_reward"],
+                        "train_s_curve": r["curve"]["train_s"],
+                        "levels": {
+                            label: ref["eval/episode_reward"] for label, ref in r.get("curve_references", {}).items()
+                        },
                         "commit": r["commit"],
                     }
                     for r in mine
@@ -380,7 +399,10 @@ def collect(cfg: Fig2Config, records: dict[str, dict[str, Any]], baselines: dict
 
 
 def score_matrices(results: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    return {key: np.array([r["per_episode"][key] for r in results], dtype=float) for key in (OBJECTIVE, *PANELS)}
+    scores = {key: np.array([r["per_episode"][key] for r in results], dtype=float) for key in (OBJECTIVE, *PANELS)}
+    generated = np.array([r["per_episode"]["generated_bits"] for r in results], dtype=float)
+    scores[COLLECTED_SHARE] = scores["data_bits"] / np.maximum(generated, 1.0)
+    return scores
 
 
 def learning_curves(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator) -> dict[str, Any]:
@@ -418,7 +440,7 @@ def statistics(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator
             key: as_dict(
                 hierarchical_bootstrap_ci(p.scores[key], confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng)
             )
-            for key in (OBJECTIVE, *PANELS)
+            for key in METRICS
         }
         for p in policies
     }
@@ -629,21 +651,21 @@ def plateau_summary(policy: Policy) -> dict[str, Any]:
     }
 
 
-def write_tables(
-    policies: list[Policy],
-    curves: dict[str, Any],
-    stats: dict[str, Any],
-    cfg: Fig2Config,
-    out_dir: Path,
-    extra: dict[str, Any],
-) -> None:
+def write_tables(result: dict[str, Any], cfg: Fig2Config, out_dir: Path) -> None:
+    policies, curves, stats = result["policies"], result["curves"], result["stats"]
     rows = []
     for policy_id, c in curves["policies"].items():
         for step, mean, lo, hi in zip(curves["steps"], c["mean"], c["low"], c["high"]):
             rows.append(["fig2a", policy_id, cfg.curve_key, step, mean, lo, hi, c["runs"], ""])
     for p in policies:
         runs, episodes = p.scores[OBJECTIVE].shape
-        for figure, key in (("fig2b", "data_bits"), ("fig2c", "energy_J"), ("fig2d", "fairness"), ("table", OBJECTIVE)):
+        for figure, key in (
+            ("fig2b", "data_bits"),
+            ("fig2c", "energy_J"),
+            ("fig2d", "fairness"),
+            ("table", OBJECTIVE),
+            ("table", COLLECTED_SHARE),
+        ):
             m = stats["means"][p.id][key]
             rows.append([figure, p.id, f"eval/{key}", "", m["estimate"], m["low"], m["high"], runs, episodes])
         m = stats["iqm"][p.id]
@@ -652,25 +674,14 @@ def write_tables(
         )
         if p.id in stats["probability_of_improvement"]:
             m = stats["probability_of_improvement"][p.id]
-            rows.append(
-                [
-                    "aggregates",
-                    p.id,
-                    f"probability_of_improvement/{cfg.reference}>policy",
-                    "",
-                    m["estimate"],
-                    m["low"],
-                    m["high"],
-                    runs,
-                    episodes,
-                ]
-            )
+            metric = f"probability_of_improvement/{cfg.reference}>policy"
+            rows.append(["aggregates", p.id, metric, "", m["estimate"], m["low"], m["high"], runs, episodes])
     with open(out_dir / "results.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["figure", "policy", "metric", "step", "estimate", "ci_low", "ci_high", "runs", "episodes"])
         writer.writerows(rows)
 
-    result = {
+    summary = {
         "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True),
         "policies": {
             p.id: {
@@ -685,27 +696,63 @@ def write_tables(
         },
         "learning_curves": curves,
         **stats,
-        **extra,
+        "convergence": result["convergence"],
+        "claims": result["claims"],
+        "pending": result["pending"],
+        "overrides": result["overrides"],
     }
-    (out_dir / "results.json").write_text(json.dumps(result, indent=1))
-
-    def cell(m: dict[str, float], scale: float = 1.0, digits: int = 2) -> str:
-        return f"{m['estimate'] * scale:.{digits}f} [{m['low'] * scale:.{digits}f}, {m['high'] * scale:.{digits}f}]"
-
-    reference = next((p.label for p in policies if p.id == cfg.reference), cfg.reference)
+    (out_dir / "results.json").write_text(json.dumps(summary, indent=1))
     lines = [
         f"# {cfg.name}: Fig. 2 of the paper, regenerated",
         "",
-        f"Regenerate with `python -m experiments.paper_fig2 {extra['overrides']}`. "
+        *study_tables(result, cfg),
+        "![Fig. 2](fig2.png)",
+        "",
+        "![aggregates](aggregates.png)",
+        "",
+        *(["![plateaus](plateaus.png)", ""] if cfg.plateau_window is not None else []),
+        "Trajectories (held-out episode 0): " + ", ".join(f"[{p.label}](trajectories/{p.id}.png)" for p in policies),
+        "",
+    ]
+    (out_dir / "results.md").write_text("\n".join(lines))
+
+
+def pending_summary(pending: dict[str, str]) -> str:
+    """The runs without a current record, grouped by why (``sac_s0, sac_s1 (no record); ...``)."""
+    by_reason: dict[str, list[str]] = {}
+    for name, reason in sorted(pending.items()):
+        by_reason.setdefault(reason.split(" (")[0], []).append(f"`{name}`")
+    return "; ".join(f"{', '.join(names)} ({reason})" for reason, names in by_reason.items())
+
+
+def cell(m: dict[str, float], scale: float = 1.0, digits: int = 2) -> str:
+    return f"{m['estimate'] * scale:.{digits}f} [{m['low'] * scale:.{digits}f}, {m['high'] * scale:.{digits}f}]"
+
+
+def study_tables(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
+    """The study's tables in Markdown, from its analysis alone: what results.md and the
+    generated blocks of docs/results.md show."""
+    policies, stats = result["policies"], result["stats"]
+    reference = next((p.label for p in policies if p.id == cfg.reference), cfg.reference)
+    planned = len(cfg.algorithms) * len(cfg.seeds)
+    finished = sum(len(p.runs) for p in policies if p.kind == "learning")
+    lines = [
+        f"Regenerate with `python -m experiments.paper_fig2 {result['overrides']}` (add `report_only=true` to "
+        "redraw from the store alone). "
         f"Learning policies: {budget(cfg)} × seeds {list(cfg.seeds)}, checkpoint `{cfg.checkpoint}`. "
-        f"Every policy is evaluated on the same {cfg.eval_episodes} held-out episodes (episode seed {cfg.eval_seed}).",
+        f"Every policy is evaluated on the same {cfg.eval_episodes} held-out episodes (episode seed {cfg.eval_seed}). "
+        f"**{finished} of {planned} runs are in the store**"
+        + (f"; not yet: {pending_summary(result['pending'])}" if result["pending"] else "")
+        + ".",
         "",
-        f"Cells: estimate [{cfg.confidence:.0%} percentile bootstrap interval]. Means per episode resample runs and then episodes within "
-        "runs; the IQM and the probability of improvement use rliable's stratified bootstrap (runs resampled within each held-out "
-        "episode). A deterministic baseline is one run, so its IQM interval is a point.",
+        f"Cells: estimate [{cfg.confidence:.0%} percentile bootstrap interval]. Means per episode resample runs and "
+        "then episodes within runs; the IQM and the probability of improvement use rliable's stratified bootstrap "
+        "(runs resampled within each held-out episode). A deterministic baseline is one run, so its IQM interval is "
+        "a point. *Collected* is the share of the data the sensors generated that reached the UAV.",
         "",
-        f"| policy | kind | runs | episode reward | {' | '.join(PANELS[k][1] for k in PANELS)} | IQM reward | P({reference} > policy) |",
-        "|---|---|---|---|" + "---|" * len(PANELS) + "---|---|",
+        f"| policy | kind | runs | episode reward | {' | '.join(PANELS[k][1] for k in PANELS)} | collected | "
+        f"IQM reward | P({reference} > policy) |",
+        "|---|---|---|---|" + "---|" * len(PANELS) + "---|---|---|",
     ]
     for p in policies:
         m = stats["means"][p.id]
@@ -713,50 +760,114 @@ def write_tables(
         lines.append(
             f"| {p.label} | {p.kind} | {p.scores[OBJECTIVE].shape[0]} | {cell(m[OBJECTIVE])} | "
             + " | ".join(cell(m[k], PANELS[k][2]) for k in PANELS)
-            + f" | {cell(stats['iqm'][p.id])} | {cell(poi) if poi else '—'} |"
+            + f" | {cell(m[COLLECTED_SHARE], 100, 1)} % | {cell(stats['iqm'][p.id])} | {cell(poi) if poi else '—'} |"
         )
-    lines += [
-        "",
-        "![Fig. 2](fig2.png)",
-        "",
-        "![aggregates](aggregates.png)",
+    return [
+        *lines,
         "",
         *training_table(policies, cfg),
-        "The paper's claims about Fig. 2, checked on these numbers:",
+        *convergence_table(result["convergence"], policies),
+        "The paper's claims about Fig. 2, each checked on the metric the paper states it for:",
         "",
-        *claims_table(extra["claims"]),
-        "Trajectories (held-out episode 0): " + ", ".join(f"[{p.label}](trajectories/{p.id}.png)" for p in policies),
-        "",
+        *claims_table(result["claims"]),
     ]
-    (out_dir / "results.md").write_text("\n".join(lines))
 
 
-# The paper's claims about Fig. 2 (section IV), each checked on the per-episode means of the
-# learning policies; a claim whose policies were not trained is reported as not checked.
+# ---------------------------------------------------------------------------- convergence speed and stability
+LEVELS = {"greedy_full": "Greedy (P_max)", "tour": "Tour"}  # reference levels, on each run's own evaluation episodes
+
+
+def first_reach(frames: list[float], values: list[float], level: float) -> int | None:
+    """The index of the first evaluation at or above ``level`` (None: never reached)."""
+    return next((i for i, v in enumerate(values) if v >= level), None)
+
+
+def convergence(policies: list[Policy], cfg: Fig2Config) -> dict[str, Any]:
+    """Per learning policy: frames (and seconds, for information) until its held-out evaluation
+    first reaches each reference level, the area under its evaluation curve over the frames every
+    off-policy run covers, and its spread across seeds (stability)."""
+    learned = [p for p in policies if p.kind == "learning"]
+    off_policy = [run["curve_frames"][-1] for p in learned if p.id != "ppo" for run in p.runs if run["curve_frames"]]
+    horizon = float(min(off_policy)) if off_policy else None
+    out: dict[str, Any] = {"auc_frames": horizon, "policies": {}}
+    for p in learned:
+        entry: dict[str, Any] = {"runs": len(p.runs)}
+        for level in LEVELS:
+            frames, seconds = [], []
+            for run in p.runs:
+                i = first_reach(run["curve_frames"], run["eval_reward"], run["levels"].get(level, float("inf")))
+                frames.append(None if i is None else run["curve_frames"][i])
+                seconds.append(None if i is None else run["train_s_curve"][i])
+            entry[f"frames_to_{level}"] = frames
+            entry[f"seconds_to_{level}"] = seconds
+        if horizon is not None:
+            grid = np.linspace(0.0, horizon, 101)[1:]
+            entry["auc"] = [float(np.mean(np.interp(grid, run["curve_frames"], run["eval_reward"]))) for run in p.runs]
+        per_run = p.scores[OBJECTIVE].mean(axis=1)
+        entry["seed_std"] = float(per_run.std(ddof=1)) if len(per_run) > 1 else None
+        entry["seed_range"] = [float(per_run.min()), float(per_run.max())]
+        out["policies"][p.id] = entry
+    return out
+
+
+def median_reach(values: list[float | None]) -> float:
+    """The median over runs, a run that never reached the level counting as infinitely late."""
+    return float(np.median([np.inf if v is None else v for v in values]))
+
+
+def convergence_table(speed: dict[str, Any], policies: list[Policy]) -> list[str]:
+    labels = {p.id: p.label for p in policies}
+    horizon = speed["auc_frames"]
+    lines = [
+        "Convergence speed and stability. *Frames to a level*: the median over runs of the frames until the run's "
+        "held-out evaluation first reached that reference policy's score on the same evaluation episodes (∞: not "
+        "reached by half the runs; in brackets, runs that reached it). *AUC*: the mean evaluation reward over the "
+        + (f"first {horizon:.0f} frames (what every off-policy run covers)" if horizon else "frames")
+        + ", mean over runs. *Seed spread*: the standard deviation across runs of their held-out mean reward.",
+        "",
+        "| policy | runs | " + " | ".join(f"frames to {name}" for name in LEVELS.values()) + " | AUC | seed spread |",
+        "|---|---|" + "---|" * len(LEVELS) + "---|---|",
+    ]
+    for pid, entry in speed["policies"].items():
+        cells = []
+        for level in LEVELS:
+            reached = sum(v is not None for v in entry[f"frames_to_{level}"])
+            median = median_reach(entry[f"frames_to_{level}"])
+            cells.append(f"{'∞' if not np.isfinite(median) else f'{median:.0f}'} ({reached}/{entry['runs']})")
+        auc = f"{np.mean(entry['auc']):+.1f}" if entry.get("auc") else "—"
+        spread = f"{entry['seed_std']:.1f}" if entry["seed_std"] is not None else "—"
+        lines.append(f"| {labels[pid]} | {entry['runs']} | " + " | ".join(cells) + f" | {auc} | {spread} |")
+    return [*lines, ""]
+
+
+# The paper's claims about Fig. 2 (section IV and its abstract), each checked on the metric the paper
+# states it for; a claim whose policies are not in the store yet is reported as not checked.
 ENERGY_COMPARABLE = 0.05  # "comparable energy": within 5 % of each other's mean
 
 
-def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str, Any]]:
+def paper_claims(policies: list[Policy], stats: dict[str, Any], speed: dict[str, Any]) -> list[dict[str, Any]]:
     """Each claim of the paper about Fig. 2: what was measured here and whether it holds."""
     learned = {p.id: p for p in policies if p.kind == "learning"}
-    means = {pid: {k: stats["means"][pid][k]["estimate"] for k in (OBJECTIVE, *PANELS)} for pid in learned}
+    fixed = {p.id: p for p in policies if p.kind == "baseline"}
+    means = {pid: {k: stats["means"][pid][k]["estimate"] for k in METRICS} for pid in (*learned, *fixed)}
 
     def ranked(key: str, reverse: bool = True) -> list[str]:
-        return sorted(means, key=lambda pid: means[pid][key], reverse=reverse)
+        return sorted(learned, key=lambda pid: means[pid][key], reverse=reverse)
 
     def label(pid: str) -> str:
-        return learned[pid].label
+        return (learned | fixed)[pid].label
 
     claims: list[dict[str, Any]] = []
 
-    def claim(text: str, needs: set[str], check) -> None:
+    def claim(text: str, metric: str, needs: set[str], check) -> None:
         if not needs <= set(learned):
+            missing = sorted(needs - set(learned))
             claims.append(
-                {"claim": text, "holds": None, "measured": f"not checked: {sorted(needs - set(learned))} not trained"}
+                {"claim": text, "metric": metric, "holds": None, "measured": f"not checked: {missing} not in the store"}
             )
             return
         holds, measured = check()
-        claims.append({"claim": text, "holds": bool(holds), "measured": measured})
+        claims.append({"claim": text, "metric": metric, "holds": bool(holds), "measured": measured})
 
     def overlap(a: str, b: str, key: str) -> bool:
         """Whether the 95 % intervals of a's and b's means of ``key`` overlap."""
@@ -766,18 +877,70 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str
         )
         return a_low <= b_high and b_low <= a_high
 
-    for key, what in ((OBJECTIVE, "episode reward"), ("data_bits", "data collected"), ("fairness", "fairness")):
-        scale, unit = (1e-6, " Mbit") if key == "data_bits" else (1.0, "")
+    def fmt(pid: str, key: str) -> str:
+        value = means[pid][key]
+        return (
+            f"{label(pid)} {value * 1e-6:.1f} Mbit"
+            if key == "data_bits"
+            else (
+                f"{label(pid)} {value / 1e3:.2f} kJ"
+                if key == "energy_J"
+                else f"{label(pid)} {value:.{1 if key == OBJECTIVE else 3}f}"
+            )
+        )
 
-        def highest(key: str = key, scale: float = scale, unit: str = unit) -> tuple[bool, str]:
+    for key, what, metric in (
+        (OBJECTIVE, "episode reward", "eval/episode_reward"),
+        ("data_bits", "data collected", "eval/data_bits"),
+        ("fairness", "fairness", "eval/fairness"),
+    ):
+
+        def highest(key: str = key) -> tuple[bool, str]:
             order = ranked(key)
-            text = ", ".join(f"{label(pid)} {means[pid][key] * scale:.2f}{unit}" for pid in order)
-            first, second = order[0], order[1]
-            if overlap(first, second, key):
-                text += f" ({label(first)}'s and {label(second)}'s 95 % intervals overlap)"
-            return first == "sac_pp", text
+            text = ", ".join(fmt(pid, key) for pid in order)
+            if len(order) > 1 and overlap(order[0], order[1], key):
+                text += f" ({label(order[0])}'s and {label(order[1])}'s 95 % intervals overlap)"
+            return order[0] == "sac_pp", text
 
-        claim(f"SAC-PP has the highest {what} of the learning policies", {"sac_pp", "sac"}, highest)
+        claim(
+            f"SAC-PP has the highest {what} of the learning policies",
+            metric,
+            {"sac_pp", "sac", "tqc", "td3", "ppo"},
+            highest,
+        )
+
+    def beats_baselines() -> tuple[bool, str]:
+        best = max(fixed, key=lambda pid: means[pid][OBJECTIVE])
+        return means["sac_pp"][OBJECTIVE] > means[best][
+            OBJECTIVE
+        ], f"{fmt('sac_pp', OBJECTIVE)} against the best non-learning {fmt(best, OBJECTIVE)}"
+
+    claim("SAC-PP outperforms the non-learning schemes (reward)", "eval/episode_reward", {"sac_pp"}, beats_baselines)
+
+    def most_stable() -> tuple[bool, str]:
+        spread = {pid: e["seed_std"] for pid, e in speed["policies"].items() if e["seed_std"] is not None}
+        order = sorted(spread, key=spread.get)
+        return bool(order) and order[0] == "sac_pp", "std of the held-out reward across seeds: " + ", ".join(
+            f"{label(pid)} {spread[pid]:.1f}" for pid in order
+        )
+
+    claim(
+        "SAC-PP is the most stable learner (smallest spread across seeds)",
+        "seed std of eval/episode_reward",
+        {"sac_pp", "sac", "tqc", "td3", "ppo"},
+        most_stable,
+    )
+
+    def weakest(key: str) -> tuple[bool, str]:
+        order = ranked(key, reverse=False)
+        return set(order[:2]) == {"td3", "ppo"}, "lowest two: " + ", ".join(fmt(pid, key) for pid in order[:2])
+
+    claim(
+        "TD3 and PPO collect the least data (perform weakest)",
+        "eval/data_bits",
+        {"sac_pp", "sac", "tqc", "td3", "ppo"},
+        lambda: weakest("data_bits"),
+    )
 
     def comparable_energy() -> tuple[bool, str]:
         mine = means["sac_pp"]["energy_J"]
@@ -788,46 +951,81 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any]) -> list[dict[str
 
     claim(
         f"SAC-PP's energy is comparable to SAC's and TQC's (within {ENERGY_COMPARABLE:.0%})",
+        "eval/energy_J",
         {"sac_pp", "sac", "tqc"},
         comparable_energy,
     )
 
-    def ppo_lowest_energy() -> tuple[bool, str]:
+    def ppo_least_energy() -> tuple[bool, str]:
         order = ranked("energy_J", reverse=False)
-        return order[0] == "ppo", ", ".join(f"{label(pid)} {means[pid]['energy_J'] / 1e3:.2f} kJ" for pid in order)
-
-    claim("PPO uses the least UAV energy", {"ppo"}, ppo_lowest_energy)
-
-    def td3_ppo_weakest() -> tuple[bool, str]:
-        order = ranked(OBJECTIVE, reverse=False)
-        return set(order[:2]) == {"td3", "ppo"}, "lowest two rewards: " + ", ".join(
-            f"{label(pid)} {means[pid][OBJECTIVE]:.1f}" for pid in order[:2]
+        trade = means["ppo"]["data_bits"] < means["sac_pp"]["data_bits"]
+        return order[0] == "ppo" and trade, ", ".join(fmt(pid, "energy_J") for pid in order) + (
+            f"; PPO's data {means['ppo']['data_bits'] * 1e-6:.1f} against SAC-PP's {means['sac_pp']['data_bits'] * 1e-6:.1f} Mbit"
         )
 
-    claim("TD3 and PPO are the two weakest learners (lowest reward)", {"td3", "ppo"}, td3_ppo_weakest)
+    claim(
+        "PPO uses the least UAV energy but collects less data than SAC-PP",
+        "eval/energy_J, eval/data_bits",
+        {"sac_pp", "sac", "tqc", "td3", "ppo"},
+        ppo_least_energy,
+    )
+
+    def sac_tqc_fair() -> tuple[bool, str]:
+        low = max(means["td3"]["fairness"], means["ppo"]["fairness"])
+        return min(means["sac"]["fairness"], means["tqc"]["fairness"]) > low, ", ".join(
+            fmt(pid, "fairness") for pid in ("sac", "tqc", "td3", "ppo")
+        )
+
+    claim(
+        "SAC and TQC keep higher fairness than TD3 and PPO", "eval/fairness", {"sac", "tqc", "td3", "ppo"}, sac_tqc_fair
+    )
+    claim(
+        "TD3 and PPO have the lowest fairness",
+        "eval/fairness",
+        {"sac_pp", "sac", "tqc", "td3", "ppo"},
+        lambda: weakest("fairness"),
+    )
+
+    def faster(pid: str, than: str = "sac") -> tuple[bool, str]:
+        mine, theirs = speed["policies"][pid], speed["policies"][than]
+        text, quicker = [], True
+        for level, name in LEVELS.items():
+            a, b = median_reach(mine[f"frames_to_{level}"]), median_reach(theirs[f"frames_to_{level}"])
+            quicker &= a < b  # both never reaching it shows no acceleration
+            text.append(f"frames to {name}: {label(pid)} {a:.0f}, {label(than)} {b:.0f}")
+        auc_a, auc_b = np.mean(mine.get("auc") or [np.nan]), np.mean(theirs.get("auc") or [np.nan])
+        text.append(f"AUC {auc_a:+.1f} against {auc_b:+.1f}")
+        return bool(quicker and auc_a > auc_b), "; ".join(text)
+
+    claim(
+        "PER and the Performer accelerate convergence (SAC-PP reaches each level in fewer frames than SAC, larger AUC)",
+        "frames to the Greedy and Tour levels, AUC",
+        {"sac_pp", "sac"},
+        lambda: faster("sac_pp"),
+    )
     for part, pid in (("PER", "sac_per"), ("the Performer", "sac_performer")):
 
         def helps(pid: str = pid) -> tuple[bool, str]:
             gain = means[pid][OBJECTIVE] - means["sac"][OBJECTIVE]
-            text = f"{label(pid)} {means[pid][OBJECTIVE]:.1f} against SAC {means['sac'][OBJECTIVE]:.1f} ({gain:+.1f})"
+            text = f"{fmt(pid, OBJECTIVE)} against {fmt('sac', OBJECTIVE)} ({gain:+.1f})"
             if overlap(pid, "sac", OBJECTIVE):
                 text += "; the 95 % intervals overlap"
             return gain > 0, text
 
-        claim(f"{part} alone improves SAC (SAC + it above SAC)", {pid, "sac"}, helps)
+        claim(f"{part} alone improves SAC (SAC + it above SAC)", "eval/episode_reward", {pid, "sac"}, helps)
     return claims
 
 
 def claims_table(claims: list[dict[str, Any]]) -> list[str]:
-    lines = ["| the paper says | here | measured (means over runs and episodes) |", "|---|---|---|"]
+    lines = ["| the paper says | on | here | measured (means over runs and episodes) |", "|---|---|---|---|"]
     for c in claims:
         verdict = {True: "holds", False: "does not hold", None: "not checked"}[c["holds"]]
-        lines.append(f"| {c['claim']} | {verdict} | {c['measured']} |")
+        lines.append(f"| {c['claim']} | {c['metric']} | {verdict} | {c['measured']} |")
     return [*lines, ""]
 
 
 def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
-    """How long each learning policy trained and what stopped it, as results.md lines."""
+    """How long each learning policy trained and what stopped it, as Markdown lines."""
     lines = [
         "What ended each run: `plateau` (the criterion of `plateau_window`) or `total_frames` (its frame cap). "
         "Seconds are those of the machine that trained the run (one thread, other runs beside it): information, "
@@ -851,8 +1049,6 @@ def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
             + ", ".join(f"{t:+.0f}" for t in tails)
             + " |"
         )
-    if cfg.plateau_window is not None:
-        lines += ["", "![plateaus](plateaus.png)"]
     return [*lines, ""]
 
 
@@ -860,41 +1056,102 @@ def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
 def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, Any]:
     torch.set_num_threads(cfg.threads)
     out_dir.mkdir(parents=True, exist_ok=True)
-    store = Path(cfg.store_dir)
-    store = store if store.is_absolute() else REPO / store
     start = time.perf_counter()
+    store = store_folder(cfg)
     runs = plan_runs(cfg)
     log.info("%d runs (%s × seeds %s) into the store %s", len(runs), ", ".join(cfg.algorithms), list(cfg.seeds), store)
+    # The baselines first: they are quick and deterministic, and a partial study reports against them.
+    baseline_records(cfg, study_env(cfg, {}), store, train=True)
     if not cfg.report_only:
         train_all(cfg, runs, out_dir, store)
-    records = read_runs(runs, store)
-    baselines = baseline_records(cfg, env_of(records), store, train=not cfg.report_only)
-    return report(cfg, records, baselines, out_dir, overrides, start)
-
-
-def report(
-    cfg: Fig2Config,
-    records: dict[str, dict[str, Any]],
-    baselines: dict[str, list[dict[str, Any]]],
-    out_dir: Path,
-    overrides: str,
-    start: float,
-) -> dict[str, Any]:
-    """Statistics, figures and tables of the study, from its store records alone."""
-    policies = collect(cfg, records, baselines)
-    rng = np.random.default_rng(cfg.stats_seed)
-    curves = learning_curves(policies, cfg, rng)
-    stats = statistics(policies, cfg, rng)
-    figures = plot_figures(policies, curves, stats, cfg, out_dir)
-    claims = paper_claims(policies, stats)
-    write_tables(policies, curves, stats, cfg, out_dir, {"overrides": overrides, "claims": claims})
+    records, pending = current_records(runs, store)
+    if pending and not cfg.report_only:
+        raise RuntimeError(f"runs without a current record after training: {pending}")
+    for name, reason in pending.items():
+        log.warning("%s is not in the report: %s", name, reason)
+    if not records:
+        raise RuntimeError(f"the store {store} holds no current record of this study's runs: train them first")
+    baselines = baseline_records(cfg, study_env(cfg, records), store, train=False)
+    result = analyse(cfg, records, baselines, pending, overrides)
+    figures = plot_figures(result["policies"], result["curves"], result["stats"], cfg, out_dir)
+    write_tables(result, cfg, out_dir)
     log.info(
         "wrote %s, results.csv, results.json, results.md and %d figures in %.0f s",
         out_dir,
         len(figures),
         time.perf_counter() - start,
     )
-    return stats
+    return result["stats"]
+
+
+def store_folder(cfg: Fig2Config) -> Path:
+    store = Path(cfg.store_dir)
+    return store if store.is_absolute() else REPO / store
+
+
+def analyse(
+    cfg: Fig2Config,
+    records: dict[str, dict[str, Any]],
+    baselines: dict[str, list[dict[str, Any]]],
+    pending: dict[str, str],
+    overrides: str,
+) -> dict[str, Any]:
+    """Statistics, convergence measures and the paper's claims, from store records alone."""
+    policies = collect(cfg, records, baselines)
+    rng = np.random.default_rng(cfg.stats_seed)
+    curves = learning_curves(policies, cfg, rng)
+    stats = statistics(policies, cfg, rng)
+    speed = convergence(policies, cfg)
+    claims = paper_claims(policies, stats, speed)
+    return {
+        "policies": policies,
+        "curves": curves,
+        "stats": stats,
+        "convergence": speed,
+        "claims": claims,
+        "pending": pending,
+        "overrides": overrides,
+    }
+
+
+def store_report(cfg: Fig2Config, overrides: str) -> dict[str, Any]:
+    """The analysis of a study from its store alone (no training, no baseline evaluated)."""
+    records, pending = current_records(plan_runs(cfg), store_folder(cfg))
+    baselines = baseline_records(cfg, study_env(cfg, records), store_folder(cfg), train=False)
+    return analyse(cfg, records, baselines, pending, overrides)
+
+
+# ---------------------------------------------------------------------------- docs that cannot drift
+DOC_BLOCK = re.compile(
+    r"(<!-- generated: python -m experiments\.paper_fig2 (?P<overrides>[^>]*?) -->\n)(?P<body>.*?)(<!-- end generated -->)",
+    re.S,
+)
+
+
+def compose_fig2(overrides: list[str]) -> Fig2Config:
+    config = OmegaConf.to_object(compose_config(REPO / "conf" / "fig2", "paper_fig2", overrides))
+    assert isinstance(config, Fig2Config)
+    return config
+
+
+def render_docs(text: str) -> str:
+    """``text`` with every generated block re-rendered from the results store: a block opened by
+    ``<!-- generated: python -m experiments.paper_fig2 <overrides> -->`` holds that study's tables."""
+
+    def block(match: re.Match) -> str:
+        overrides = match["overrides"].split()
+        cfg = compose_fig2(overrides)
+        records, _ = current_records(plan_runs(cfg), store_folder(cfg))
+        if records:
+            body = "\n".join(study_tables(store_report(cfg, " ".join(overrides)), cfg))
+        else:
+            body = (
+                f"None of this study's {len(cfg.algorithms) * len(cfg.seeds)} runs is in the store yet "
+                f"(`{cfg.store_dir}`): `python -m experiments.paper_fig2 {' '.join(overrides)}` trains them.\n"
+            )
+        return f"{match[1]}{body}\n{match[4]}"
+
+    return DOC_BLOCK.sub(block, text)
 
 
 @hydra.main(config_path="../conf/fig2", config_name="paper_fig2", version_base="1.3")
@@ -904,9 +1161,13 @@ def main(cfg: DictConfig) -> None:
     config = OmegaConf.to_object(cfg)
     assert isinstance(config, Fig2Config)
     # What defines the study, for "Regenerate with": not where it writes or how it is dispatched.
-    where = ("out_dir", "store_dir", "report_only", "launcher", "launcher_overrides", "jobs")
+    where = ("out_dir", "store_dir", "report_only", "launcher", "launcher_overrides", "jobs", "docs")
     overrides = " ".join(o for o in HydraConfig.get().overrides.task if o.split("=", 1)[0].lstrip("+~") not in where)
     run_pipeline(config, Path(config.out_dir).resolve(), overrides)
+    if config.docs:
+        path = Path(config.docs)
+        path.write_text(render_docs(path.read_text()))
+        log.info("re-rendered the generated blocks of %s from the store", path)
 
 
 if __name__ == "__main__":

@@ -150,10 +150,10 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
     assert not (elsewhere / "runs").exists() and (elsewhere / "results.md").read_text() == table
 
 
-def test_the_paper_claims_are_checked_against_the_means():
+def test_the_paper_claims_are_checked_on_the_metric_each_is_stated_for():
     from experiments.paper_fig2 import Policy, paper_claims
 
-    # reward, data [bit], energy [J], fairness per learning policy, chosen so that the answers are known
+    # reward, data [bit], energy [J], fairness per policy, chosen so that the answers are known
     table = {
         "sac_pp": (300, 4e8, 30_000, 0.8),
         "sac_per": (250, 3e8, 30_500, 0.7),
@@ -162,14 +162,51 @@ def test_the_paper_claims_are_checked_against_the_means():
         "tqc": (100, 2e8, 34_000, 0.6),  # 13 % above SAC-PP's energy: not comparable
         "td3": (50, 1e8, 25_000, 0.5),  # less energy than PPO
         "ppo": (-10, 1e8, 26_000, 0.5),
+        "tour": (260, 3e8, 28_000, 0.9),
     }
     keys = ("episode_reward", "data_bits", "energy_J", "fairness")
-    policies = [Policy(pid, pid.upper(), "learning", {}, {}, [0]) for pid in table]
+    policies = [Policy(pid, pid.upper(), "baseline" if pid == "tour" else "learning", {}, {}, [0]) for pid in table]
     stats = {
-        "means": {pid: {k: {"estimate": v} for k, v in zip(keys, values)} for pid, values in table.items()},
+        "means": {
+            pid: {**{k: {"estimate": v} for k, v in zip(keys, values)}, "collected_share": {"estimate": 0.5}}
+            for pid, values in table.items()
+        },
         "probability_of_improvement": {},
     }
-    verdicts = [c["holds"] for c in paper_claims(policies, stats)]
-    # highest reward, data, fairness; energy comparable; PPO least energy; TD3+PPO weakest; PER, Performer
-    assert verdicts == [True, True, False, False, False, True, True, False]
-    assert all(c["holds"] is None for c in paper_claims(policies[:1], stats)[3:])  # not trained: not checked
+    learners = [pid for pid in table if pid != "tour"]
+    speed = {
+        "policies": {
+            pid: {
+                "seed_std": 5.0 if pid == "sac_pp" else 10.0,
+                "frames_to_greedy_full": [100_000] if pid == "sac_pp" else [300_000],
+                "frames_to_tour": [200_000] if pid == "sac_pp" else [None],
+                "auc": [100.0] if pid == "sac_pp" else [50.0],
+            }
+            for pid in learners
+        }
+    }
+    claims = paper_claims(policies, stats, speed)
+    verdicts = {c["claim"]: c["holds"] for c in claims}
+    assert list(verdicts.values()) == [
+        True,  # highest reward
+        True,  # highest data
+        False,  # highest fairness: SAC+Performer's
+        True,  # above the non-learning schemes
+        True,  # most stable
+        True,  # TD3 and PPO collect the least data
+        False,  # energy comparable: TQC is 13 % above
+        False,  # PPO least energy: TD3's is lower
+        True,  # SAC and TQC fairer than TD3 and PPO
+        True,  # TD3 and PPO the least fair
+        True,  # faster convergence: fewer frames to both levels, larger AUC
+        True,  # PER helps SAC
+        False,  # the Performer alone does not
+    ], verdicts
+    assert {c["metric"] for c in claims} >= {
+        "eval/data_bits",
+        "eval/fairness",
+        "frames to the Greedy and Tour levels, AUC",
+    }
+    only_sac_pp = [p for p in policies if p.id in ("sac_pp", "tour")]
+    partial = paper_claims(only_sac_pp, stats, {"policies": {"sac_pp": speed["policies"]["sac_pp"]}})
+    assert [c["holds"] for c in partial].count(None) == len(partial) - 1  # all but "above the non-learning schemes"

@@ -42,20 +42,25 @@ CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
 
 
-def compose_train_config(overrides: list[str]) -> DictConfig:
-    """The config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``; it
+def compose_config(config_dir: Path, name: str, overrides: list[str]) -> DictConfig:
+    """Config ``name`` of ``config_dir`` with ``overrides``, composed as Hydra's CLI would; it
     works inside a running Hydra app too (a launcher's job), whose global state it leaves as it was."""
-    from uavbls.schemas import register_configs
-
-    register_configs()
     saved = Singleton._instances.pop(GlobalHydra, None)
     try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose("config", overrides=list(overrides))
+        with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
+            return compose(name, overrides=list(overrides))
     finally:
         Singleton._instances.pop(GlobalHydra, None)
         if saved is not None:
             Singleton._instances[GlobalHydra] = saved
+
+
+def compose_train_config(overrides: list[str]) -> DictConfig:
+    """The config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``."""
+    from uavbls.schemas import register_configs
+
+    register_configs()
+    return compose_config(CONF_DIR, "config", overrides)
 
 
 # ---------------------------------------------------------------------------- the plan
