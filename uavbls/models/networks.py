@@ -8,6 +8,7 @@ and TD3+Performer are one override away.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import Tensor, nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
@@ -19,10 +20,42 @@ from uavbls.models.performer import PerformerEncoder
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 
 
-def mlp(in_features: int, out_features: int, hidden: list[int], activation: str, layer_norm: bool = False) -> MLP:
+class SplitInputMLP(MLP):
+    """TorchRL's MLP over several inputs, with its first linear layer applied to each input's
+    slice of the weight instead of to their concatenation (the Performer actor's head).
+
+    The same parameters, state dict and function (W [x, y] + b = W_x x + W_y y + b, summed in
+    another order); what it saves is the concatenation and the gradient of the inputs that need
+    none (the head's observation columns: the actor loss only uses the encoder's).
+    """
+
+    def forward(self, *inputs: Tensor) -> Tensor:
+        first = self[0]
+        if len(inputs) < 2 or type(first) is not nn.Linear:
+            return super().forward(*inputs)
+        # split (not slicing): its backward assembles the weight's gradient with one cat
+        weights = first.weight.split([x.shape[-1] for x in inputs], dim=-1)
+        out = F.linear(inputs[0], weights[0], first.bias)
+        for x, weight in zip(inputs[1:], weights[1:], strict=True):
+            out = out + F.linear(x, weight)
+        for layer in list(self)[1:]:
+            out = layer(out)
+        if self._reshape_out:
+            out = out.view(*out.shape[:-1], *self.out_features)
+        return out
+
+
+def mlp(
+    in_features: int,
+    out_features: int,
+    hidden: list[int],
+    activation: str,
+    layer_norm: bool = False,
+    cls: type[MLP] = MLP,
+) -> MLP:
     """An MLP; ``layer_norm`` puts a LayerNorm after each hidden linear layer, before its activation."""
     norm = {"norm_class": nn.LayerNorm, "norm_kwargs": [{"normalized_shape": w} for w in hidden]} if layer_norm else {}
-    return MLP(
+    return cls(
         in_features=in_features,
         out_features=out_features,
         num_cells=list(hidden),
@@ -114,12 +147,27 @@ class PerformerBackbone(nn.Module):
         else:
             self.out_features = model.d_model + layout.size
 
-    def forward(self, observation: Tensor) -> Tensor:
+    def parts(self, observation: Tensor) -> list[Tensor]:
+        """The pieces :meth:`forward` concatenates, in order (:class:`PerformerTrunk` feeds them
+        to its head without concatenating them)."""
         current = observation[..., -self.layout.size :]  # the newest frame (the whole obs in sensor mode)
         if not self.per_sensor:
-            return torch.cat([self.encoder(self.tokenizer(observation)), current], dim=-1)
+            return [self.encoder(self.tokenizer(observation)), current]
         encoded = self.encoder.encode(self.tokenizer(current))  # (..., N + 1, d): the UAV token is last
-        return torch.cat([encoded.mean(dim=-2), encoded[..., -1, :], global_features(self.layout, current)], dim=-1)
+        return [encoded.mean(dim=-2), encoded[..., -1, :], global_features(self.layout, current)]
+
+    def forward(self, observation: Tensor) -> Tensor:
+        return torch.cat(self.parts(observation), dim=-1)
+
+
+class PerformerTrunk(nn.Sequential):
+    """``nn.Sequential(backbone, head)`` whose head's first layer takes the backbone's parts one
+    by one (:class:`SplitInputMLP`): the same function, without the concatenation, and without
+    the gradient of the observation's columns, which the actor's loss never uses."""
+
+    def forward(self, observation: Tensor) -> Tensor:
+        backbone, head = self
+        return head(*backbone.parts(observation))
 
 
 def observation_width(layout: ObservationLayout, model: ModelConfig, actor_kind: str) -> int:
@@ -137,7 +185,8 @@ def actor_trunk(layout: ObservationLayout, model: ModelConfig, actor_kind: str, 
     if actor_kind == "mlp":
         return mlp(observation_width(layout, model, actor_kind), out_features, model.actor_hidden, model.activation)
     backbone = PerformerBackbone(layout, model)
-    return nn.Sequential(backbone, mlp(backbone.out_features, out_features, model.actor_hidden, model.activation))
+    head = mlp(backbone.out_features, out_features, model.actor_hidden, model.activation, cls=SplitInputMLP)
+    return PerformerTrunk(backbone, head)
 
 
 def make_stochastic_actor(

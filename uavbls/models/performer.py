@@ -13,6 +13,11 @@ Implements the positive orthogonal random features (FAVOR+) of Choromanski et al
 
 Exact softmax attention needs exp(q . k / sqrt(d)); we get it by feeding q * d^-1/4 and
 k * d^-1/4 to the features (done inside :func:`favor_attention`).
+
+With few tokens (the RL actor's K = 4 observations, or its N + 1 sensor tokens) the attention runs
+on hand-written forward and backward kernels (:func:`_fast_path`): the same function and gradient
+as the autograd reference, :func:`_favor_attention_reference`; the actor's attention layer takes
+60-75% of the reference's time on CPU (experiments/bench_performer_update.py).
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ __all__ = [
 ]
 
 _KERNELS = ("favor", "softmax")
+_EPS = 1e-6  # favor_attention's default, which MultiHeadAttention uses
+_LOG2_E = math.log2(math.e)
 
 
 def orthogonal_gaussian_projection(
@@ -104,6 +111,153 @@ def positive_random_features(x: Tensor, projection: Tensor, *, is_query: bool, e
     return torch.exp(exponent) + eps / math.sqrt(m)
 
 
+def _small_bmm(a: Tensor, b: Tensor) -> Tensor:
+    """``torch.bmm(a, b)`` for batches of tiny matrices, a: (N, S, K), b: (N, K, E).
+
+    On CPU, MKL's batched GEMM is slow when the contraction K is below 8 and E is at most 16: the
+    Performer actor's (4 x 4) @ (4 x 16) per head and sample took 1.8 ms for 2048 of them on the
+    project's 2-core CPU (MKL 2024.2, AVX2), against 0.56 ms as K broadcast multiply-adds, which
+    this does there; the sum is the same, taken in another order.
+    """
+    k, e = a.shape[-1], b.shape[-1]
+    if k >= 8 or e > 16 or k == 0 or a.device.type != "cpu":
+        return torch.bmm(a, b)
+    out = torch.empty(*a.shape[:-1], e, dtype=a.dtype, device=a.device)
+    torch.mul(a[..., 0:1], b[..., 0:1, :], out=out)
+    for t in range(1, k):
+        out.addcmul_(a[..., t : t + 1], b[..., t : t + 1, :])
+    return out
+
+
+def _favor_features(x: Tensor, scaled_projection: Tensor, scale: float, *, is_query: bool, eps: float, keep: bool):
+    """Positive features of (n, seq, dim) ``x``, as :func:`positive_random_features` of ``x * scale``
+    up to the constant factor 1/sqrt(m), which cancels in the normalised attention.
+
+    Returns ``(exp_part, features)`` with ``features = exp_part + eps``; ``exp_part`` is
+    exp(exponent - stabiliser), the factor the exponent's gradient is multiplied by (only when
+    ``keep``: otherwise the features overwrite it).
+    """
+    n, seq, dim = x.shape
+    flat = x.reshape(n * seq, dim)
+    # The exponent a = (s x) . w - |s x|^2 / 2 in base 2, log2(e) a, so that exp(a - c) is taken as
+    # exp2 (half the time of exp on CPU); addmm writes the -|s x|^2/2 into the product's output.
+    neg_half_sq = (flat * flat).sum(-1, keepdim=True).mul_(-0.5 * _LOG2_E * scale * scale)
+    exponent = torch.addmm(neg_half_sq, flat, scaled_projection.t(), alpha=_LOG2_E).view(n, seq, -1)
+    stab = exponent.amax(dim=(-1,) if is_query else (-2, -1), keepdim=True)
+    exp_part = exponent.sub_(stab).exp2_()  # the max entry becomes exactly 2^0 = 1
+    return exp_part, (exp_part + eps if keep else exp_part.add_(eps))
+
+
+def _favor_forward(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, eps: float, keep: bool):
+    """The quadratic association of :func:`favor_attention` on (n, seq, .) tensors, outside autograd.
+
+    Returns ``(numerator, denominator, saved)``: phi(Q)(phi(K)^T V), phi(Q)(phi(K)^T 1) clamped
+    to the smallest normal number, and (``keep`` only) what :func:`_favor_backward` needs.
+    """
+    scale = q.shape[-1] ** -0.25
+    scaled = projection.to(q.dtype) * scale
+    q_exp, q_feat = _favor_features(q, scaled, scale, is_query=True, eps=eps, keep=keep)
+    k_exp, k_feat = _favor_features(k, scaled, scale, is_query=False, eps=eps, keep=keep)
+    attn = torch.bmm(q_feat, k_feat.transpose(1, 2))  # (n, seq_q, seq_k)
+    # D = phi(Q) (phi(K)^T 1) = (phi(Q) phi(K)^T) 1: the row sums of the feature products.
+    denominator = attn.sum(-1, keepdim=True)
+    tiny = torch.finfo(denominator.dtype).tiny
+    clamped = denominator.clamp_min(tiny)
+    saved = (q, k, v, scaled, q_exp, q_feat, k_exp, k_feat, attn, denominator >= tiny) if keep else None
+    return _small_bmm(attn, v), clamped, saved
+
+
+def _favor_backward(saved: tuple[Tensor, ...], grad_num: Tensor, grad_den: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Gradients of q, k, v from those of the numerator and (clamped) denominator: what autograd
+    computes through the reference code (stabilisers detached), with fewer and cheaper kernels."""
+    q, k, v, scaled, q_exp, q_feat, k_exp, k_feat, attn, unclamped = saved
+    grad_den = grad_den.mul_(unclamped)  # clamp_min passes no gradient where it was active
+    # num = A V and D = A 1: dL/dA = dL/dnum V^T + dL/dD 1^T
+    grad_attn = torch.baddbmm(grad_den, grad_num, v.transpose(1, 2))
+    grad_v = _small_bmm(attn.transpose(1, 2), grad_num)
+    grads = []
+    for x, exp_part, grad_feat in (
+        (q, q_exp, _small_bmm(grad_attn, k_feat)),
+        (k, k_exp, _small_bmm(grad_attn.transpose(1, 2), q_feat)),
+    ):
+        n, seq, dim = x.shape
+        grad_exponent = grad_feat.mul_(exp_part).view(n * seq, -1)  # d exp(a - c)/da, c detached
+        # exponent a = x . (s w) - s^2 |x|^2 / 2:  dL/dx = dL/da (s W) - s^2 x sum_m dL/da
+        row_sum = grad_exponent.sum(-1, keepdim=True)
+        grad_x = torch.mm(grad_exponent, scaled)
+        grads.append(grad_x.addcmul_(x.reshape(n * seq, dim), row_sum, value=-(dim**-0.5)).view(n, seq, dim))
+    return grads[0], grads[1], grad_v
+
+
+def _quadratic_is_cheaper(seq_q: int, seq_k: int, m: int, dv: int) -> bool:
+    """Whether (phi(Q) phi(K)^T) V costs fewer multiplications than phi(Q) (phi(K)^T V)."""
+    return seq_q * seq_k * (m + dv + 1) < (seq_q + seq_k) * m * (dv + 1)
+
+
+class _FavorAttention(torch.autograd.Function):
+    """:func:`favor_attention`'s quadratic association on (n, seq, .) tensors."""
+
+    @staticmethod
+    def forward(ctx, q: Tensor, k: Tensor, v: Tensor, projection: Tensor, eps: float) -> Tensor:
+        num, den, saved = _favor_forward(q, k, v, projection, eps, keep=True)
+        out = num.div_(den)
+        ctx.save_for_backward(*saved, den, out)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        *saved, den, out = ctx.saved_tensors
+        grad_num = grad / den
+        grad_den = (grad_num * out).sum(-1, keepdim=True).neg_()  # out = num / D
+        return *_favor_backward(tuple(saved), grad_num, grad_den), None, None
+
+
+class _PackedFavorAttention(torch.autograd.Function):
+    """FAVOR+ self-attention of :class:`MultiHeadAttention` from its packed projections:
+    qkv (B, S, 3 d) as [q | k | v], heads inside each, to the heads' outputs (B, S, d).
+
+    One copy lays q, k and v out head-major for the per-head products, and the output and the
+    gradient of qkv are written straight into the token-major layouts the linear layers use: no
+    autograd views, splits or transposes in between (which cost a copy each way)."""
+
+    @staticmethod
+    def forward(ctx, qkv: Tensor, projection: Tensor, n_heads: int, eps: float) -> Tensor:
+        out, saved = _packed_favor_forward(qkv, projection, n_heads, eps, keep=True)
+        ctx.save_for_backward(*saved, out)
+        ctx.n_heads = n_heads
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        *saved, den, out = ctx.saved_tensors
+        batch, seq, d = out.shape
+        heads = ctx.n_heads
+        # (B, S, d) -> (B, H, S, hd) views of the token-major tensors
+        grad_heads = grad.reshape(batch, seq, heads, d // heads).transpose(1, 2)
+        out_heads = out.view(batch, seq, heads, d // heads).transpose(1, 2)
+        grad_num = torch.empty(batch * heads, seq, d // heads, dtype=grad.dtype, device=grad.device)
+        torch.div(grad_heads, den.view(batch, heads, seq, 1), out=grad_num.view(batch, heads, seq, -1))
+        grad_den = (grad_num.view(batch, heads, seq, -1) * out_heads).sum(-1, keepdim=True).neg_()
+        grads = _favor_backward(tuple(saved), grad_num, grad_den.view(batch * heads, seq, 1))
+        grad_qkv = torch.empty(batch, seq, 3, heads, d // heads, dtype=grad.dtype, device=grad.device)
+        for i, g in enumerate(grads):
+            grad_qkv[:, :, i].copy_(g.view(batch, heads, seq, -1).transpose(1, 2))
+        return grad_qkv.view(batch, seq, 3 * d), None, None, None
+
+
+def _packed_favor_forward(qkv: Tensor, projection: Tensor, n_heads: int, eps: float, keep: bool):
+    """The forward of :class:`_PackedFavorAttention`: (B, S, d) output and (``keep``) the saved tensors."""
+    batch, seq, three_d = qkv.shape
+    d = three_d // 3
+    head_dim = d // n_heads
+    # (3, B*H, S, hd): each head of each sample a tiny (S x hd) matrix
+    packed = qkv.view(batch, seq, 3, n_heads, head_dim).permute(2, 0, 3, 1, 4).reshape(3, -1, seq, head_dim)
+    num, den, saved = _favor_forward(packed[0], packed[1], packed[2], projection, eps, keep)
+    out = torch.empty(batch, seq, n_heads, head_dim, dtype=qkv.dtype, device=qkv.device)
+    torch.div(num.view(batch, n_heads, seq, head_dim), den.view(batch, n_heads, seq, 1), out=out.transpose(1, 2))
+    return out.view(batch, seq, d), (*saved, den) if keep else None
+
+
 def favor_attention(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, *, eps: float = 1e-6) -> Tensor:
     """Bidirectional FAVOR+ attention, linear in sequence length.
 
@@ -113,6 +267,41 @@ def favor_attention(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, *, eps:
     ``softmax(q k^T / sqrt(head_dim)) v`` as ``D^-1 phi(Q) (phi(K)^T V)``, forming a seq x seq matrix
     (of random-feature products, not softmax scores) only when that is the cheaper association.
     """
+    seq_q, seq_k = q.shape[-2], k.shape[-2]
+    if not (q.numel() and k.numel() and _fast_path(seq_q, seq_k, v.shape[-1], projection)):
+        return _favor_attention_reference(q, k, v, projection, eps=eps)
+    # Few tokens (the RL actor's case): (phi(Q) phi(K)^T) V, the same estimator associated the
+    # other way and cheaper while seq < m, on the leading dims folded into one batch dim.
+    lead = q.shape[:-2]
+    q3 = q.reshape(-1, seq_q, q.shape[-1])
+    k3 = k.reshape(-1, seq_k, k.shape[-1])
+    v3 = v.reshape(-1, seq_k, v.shape[-1])
+    if torch.is_grad_enabled() and (q.requires_grad or k.requires_grad or v.requires_grad):
+        out = _FavorAttention.apply(q3, k3, v3, projection, eps)
+    else:
+        num, den, _ = _favor_forward(q3, k3, v3, projection, eps, keep=False)
+        out = num.div_(den)
+    return out.view(*lead, seq_q, v.shape[-1])
+
+
+def _fast_path(seq_q: int, seq_k: int, dv: int, projection: Tensor) -> bool:
+    """Whether :func:`favor_attention` takes the hand-written kernels: where the quadratic
+    association is the cheaper one and the projection is a constant (as the buffer of
+    :class:`MultiHeadAttention` is).
+
+    They compute the function of :func:`_favor_attention_reference` and the gradient autograd
+    takes of it (stabilisers detached), up to float rounding: the features drop the common factor
+    1/sqrt(m) of positive_random_features ((exp(a - c) + eps) / sqrt(m) becomes exp(a - c) + eps;
+    the sqrt(m) of phi(Q) and of phi(K) cancel between numerator and denominator), exp(a - c) is
+    taken as exp2(log2(e) (a - c)), D as the row sums of phi(Q) phi(K)^T, and the backward is
+    written out (:func:`_favor_backward`) instead of recorded op by op.
+    """
+    return _quadratic_is_cheaper(seq_q, seq_k, projection.shape[0], dv) and not projection.requires_grad
+
+
+def _favor_attention_reference(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, *, eps: float = 1e-6) -> Tensor:
+    """:func:`favor_attention` written with autograd-tracked ops: long sequences (the linear
+    association), a projection that requires grad, and the reference the fast path is tested against."""
     scale = q.shape[-1] ** -0.25  # split 1/sqrt(d) symmetrically between q and k
     q_feat = positive_random_features(q * scale, projection, is_query=True, eps=eps)
     k_feat = positive_random_features(k * scale, projection, is_query=False, eps=eps)
@@ -120,9 +309,8 @@ def favor_attention(q: Tensor, k: Tensor, v: Tensor, projection: Tensor, *, eps:
     # phi(Q)(phi(K)^T 1) from the same two matmuls, with no extra (..., seq, m) tensor.
     v1 = torch.cat([v, torch.ones_like(v[..., :1])], dim=-1)
     seq_q, seq_k, m, dv1 = q_feat.shape[-2], k_feat.shape[-2], q_feat.shape[-1], v1.shape[-1]
-    if seq_q * seq_k * (m + dv1) < (seq_q + seq_k) * m * dv1:
-        # Few tokens (the RL actor's case): (phi(Q) phi(K)^T) V is the same estimator with the
-        # product associated the other way, and cheaper while seq < m.
+    if _quadratic_is_cheaper(seq_q, seq_k, m, dv1 - 1):
+        # Few tokens: (phi(Q) phi(K)^T) V is the same estimator associated the other way.
         out1 = (q_feat @ k_feat.transpose(-2, -1)) @ v1
     else:
         out1 = q_feat @ (k_feat.transpose(-2, -1) @ v1)  # linear in seq: (..., m, dv + 1) first
@@ -192,6 +380,14 @@ class MultiHeadAttention(nn.Module):
         # size (not -1) keeps empty batches working.
         batch = math.prod(lead)
         qkv = self.qkv(x.reshape(batch, seq, d_model))
+        fast = self.projection is not None and batch * seq > 0
+        if fast and _fast_path(seq, seq, self.head_dim, self.projection):
+            # favor_attention's fast path on the packed projections, without the head transposes
+            if torch.is_grad_enabled() and qkv.requires_grad:
+                attn = _PackedFavorAttention.apply(qkv, self.projection, self.n_heads, _EPS)
+            else:
+                attn = _packed_favor_forward(qkv, self.projection, self.n_heads, _EPS, keep=False)[0]
+            return self.out(attn).reshape(*lead, seq, d_model)
         qkv = qkv.view(batch, seq, 3, self.n_heads, self.head_dim).permute(2, 0, 3, 1, 4)
         q, k, v = qkv.unbind(0)
         if self.projection is not None:
