@@ -398,7 +398,12 @@ BASELINES: dict[str, type[BaselinePolicy]] = {
 
 
 def make_baseline(name: str, env, **kwargs) -> BaselinePolicy:
-    """The baseline ``name`` (a key of :data:`BASELINES`) for ``env``; ``kwargs`` go to its constructor."""
+    """The baseline ``name`` (a key of :data:`BASELINES`, or ``"mpc"``: the planner of
+    ``uavbls.planner``) for ``env``; ``kwargs`` go to its constructor."""
+    if name == "mpc":
+        from uavbls.planner import MpcPolicy  # it builds on this module
+
+        return MpcPolicy(env, **kwargs)
     if name not in BASELINES:
-        raise ValueError(f"baseline={name!r} is invalid: must be one of {sorted(BASELINES)}")
+        raise ValueError(f"baseline={name!r} is invalid: must be one of {sorted([*BASELINES, 'mpc'])}")
     return BASELINES[name](env, **kwargs)

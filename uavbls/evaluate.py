@@ -31,7 +31,7 @@ from uavbls.config import Config, EvaluateConfig, to_config
 from uavbls.models.networks import sensor_count_dependence
 from uavbls.plots import plot_trajectory
 from uavbls.schemas import register_configs
-from uavbls.scoring import evaluate, reference_summaries, run_summary
+from uavbls.scoring import evaluate, reference_summaries, reward_upper_bound, run_summary
 from uavbls.validation import ConfigError, first_line
 
 register_configs()
@@ -109,6 +109,7 @@ def evaluate_run(args: EvaluateConfig, env_overrides: dict[str, Any] | None = No
         updates=agent.updates,
         device=str(device),
         evaluation=evaluation,
+        reward_bound=reward_upper_bound(config.env, torch.tensor(evaluation[1]["generated_bits"])),
         references=reference_summaries(env, seed=seed),
         checkpoint=str(path),
         env_overrides=env_overrides,

@@ -113,10 +113,15 @@ def expected_channel_gain(
 
 
 def sample_small_scale_power(is_los: Tensor, *, rician_K: float, generator: torch.Generator | None = None) -> Tensor:
-    """Small-scale fading power |h̃|² with E = 1: Rician(K) for LoS, Rayleigh for NLoS (section II-C) [linear]."""
+    """Small-scale fading power |h̃|² with E = 1, drawn: Rician(K) for LoS, Rayleigh for NLoS (section II-C) [linear]."""
     shape, device = is_los.shape, is_los.device
     real = torch.randn(shape, generator=generator, device=device)
     imag = torch.randn(shape, generator=generator, device=device)
+    return small_scale_power(is_los, real, imag, rician_K=rician_K)
+
+
+def small_scale_power(is_los: Tensor, real: Tensor, imag: Tensor, *, rician_K: float) -> Tensor:
+    """|h̃|² from two standard normal draws per link: Rician(K) for LoS, Rayleigh for NLoS (section II-C) [linear]."""
     # Rician: deterministic LoS component of power K/(K+1) plus scattered power 1/(K+1).
     los_amp = math.sqrt(rician_K / (rician_K + 1.0))
     scatter = math.sqrt(0.5 / (rician_K + 1.0))

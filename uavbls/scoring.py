@@ -103,6 +103,30 @@ def reference_summaries(env: EnvBase, *, seed: int) -> dict[str, dict[str, float
     }
 
 
+def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:
+    """An upper bound of each episode's reward (docs/model.md, "How good can a policy be?"):
+    every generated bit collected, fairness 1 in every slot, propulsion at the speed of least
+    power within the move limits and the least transmit power P_min^U, no penalty [dimensionless].
+    ``generated_bits``: the episodes' generated data (episodes,) [bit]."""
+    from uavbls import physics
+
+    uav, rw, slots = config.uav, config.reward, config.horizon_slots
+    top_speed = (uav.max_move_x_m**2 + uav.max_move_y_m**2) ** 0.5 / config.slot_s
+    speeds = torch.linspace(0.0, top_speed, 100_001, dtype=torch.float64)
+    least_power_W = float(physics.rotary_wing_power_W(speeds, **uav.propulsion_kwargs()).min())
+    slot_energy_J = physics.uav_energy_J(
+        physics.charging_energy_J(torch.tensor(uav.tx_power_min_W, dtype=torch.float64), config.slot_s),
+        physics.propulsion_energy_J(torch.tensor(least_power_W, dtype=torch.float64), config.slot_s),
+    )
+    per_slot = -rw.alpha * float(slot_energy_J) / config.energy_ref_J + rw.gamma * 1.0
+    return slots * per_slot + rw.beta * generated_bits.double() / rw.data_ref_bits
+
+
+def collected_share(summary: dict[str, float]) -> float:
+    """The share of the generated data that was collected (a summary's means)."""
+    return summary["eval/data_bits"] / max(summary["eval/generated_bits"], 1.0)
+
+
 def run_summary(
     *,
     algo: str,
@@ -120,6 +144,13 @@ def run_summary(
     """The ``eval_summary.json`` record that training and ``uavbls.evaluate`` both write."""
     summary, per_episode, trajectory = evaluation
     return {
+        # references for every summary: how much of the generated data was collected, and how far
+        # the reward is from the analytic bound on the same episodes
+        "bounds": {
+            "collected_share": collected_share(summary),
+            "references_collected_share": {label: collected_share(r) for label, r in references.items()},
+            **({"reward_bound": float(bound.mean())} if (bound := extra.pop("reward_bound", None)) is not None else {}),
+        },
         "algo": algo,
         "actor": actor,
         "replay": replay,
@@ -154,4 +185,14 @@ def format_summary(result: dict[str, Any]) -> str:
         m = result["metrics"]
         row = f"  {name:<22}{m[key] * scale:>10.2f} ±{m[key + '_std'] * scale:<5.1f}"
         lines.append(row + "".join(f"{r[key] * scale:>14.2f}" for r in references.values()))
+    bounds = result.get("bounds", {})
+    if bounds:
+        row = f"  {'collected share [%]':<22}{bounds['collected_share'] * 100:>10.1f}      "
+        shares = bounds["references_collected_share"]
+        lines.append(row + "".join(f"{shares[label] * 100:>14.1f}" for label in references))
+    if "reward_bound" in bounds:
+        lines.append(
+            f"  upper bound of the episode reward on these episodes: {bounds['reward_bound']:.1f} "
+            "(all data collected, fairness 1, least power; docs/model.md)"
+        )
     return "\n".join(lines)

@@ -53,7 +53,7 @@ from uavbls.envs import unwrap
 from uavbls.loggers import RunLogger, read_metrics, truncate_metrics
 from uavbls.plots import plot_training_curve, plot_trajectory
 from uavbls.schemas import register_configs
-from uavbls.scoring import evaluate, format_summary, reference_summaries, run_summary
+from uavbls.scoring import evaluate, format_summary, reference_summaries, reward_upper_bound, run_summary
 from uavbls.stats import plateau_reached
 from uavbls.validation import ConfigError, first_line
 
@@ -401,6 +401,9 @@ class Training:
             updates=agent.updates,
             device=str(self.device),
             evaluation=evaluation,
+            reward_bound=reward_upper_bound(
+                unwrap(self.eval_env).config, torch.tensor(evaluation[1]["generated_bits"])
+            ),
             references=reference_summaries(self.eval_env, seed=self.eval_seed),
             wall_time_s=time.perf_counter() - self.start,
             stopped=self.stopped,

@@ -76,6 +76,45 @@ class ObservationLayout:
         return 5 if self.rich else 3
 
 
+# The per-row state of a batch: everything a slot reads or writes, besides the random stream.
+STATE_KEYS = (
+    "uav_xy_m",
+    "sensor_xy_m",
+    "queue_bits",
+    "harvested_J",
+    "collected_total_bits",
+    "generated_total_bits",
+    "slot",
+)
+
+
+@dataclass(frozen=True)
+class SimulatorState:
+    """A batch's whole simulator state, as data (``UavBlsEnv.save_state`` / ``load_state``).
+
+    ``rows`` holds the per-row tensors of ``STATE_KEYS`` (UAV and sensor positions, so each row's
+    layout, queues, harvested energy, collected and generated totals, slot); ``rng`` the random
+    stream's state; ``noise_group`` how many consecutive rows share each random draw (1: every row
+    draws its own). :meth:`fork` copies each row into ``k`` rows that share its draws, so a
+    planner's ``k`` samples of one episode meet the same arrivals and fading (common random
+    numbers); with the same ``rng`` they meet exactly the future the original batch would.
+    """
+
+    rows: TensorDict
+    rng: torch.Tensor
+    noise_group: int = 1
+
+    def fork(self, k: int) -> SimulatorState:
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(f"k={k!r} is invalid: must be an integer >= 1")
+        rows = self.rows.apply(lambda t: t.repeat_interleave(k, dim=0), batch_size=[self.rows.batch_size[0] * k])
+        return SimulatorState(rows, self.rng.clone(), self.noise_group * k)
+
+    def with_rng(self, rng: torch.Tensor) -> SimulatorState:
+        """The same rows, with another random stream (a planner's own, that cannot see the future)."""
+        return SimulatorState(self.rows, rng.clone(), self.noise_group)
+
+
 def unwrap(env: EnvBase) -> UavBlsEnv:
     """The simulator under any TorchRL transforms (``TransformedEnv.base_env``), or ``env`` itself."""
     base = getattr(env, "base_env", env)
@@ -111,6 +150,7 @@ class UavBlsEnv(EnvBase):
         self._propulsion = config.uav.propulsion_kwargs()
         self._access = physics.ACCESS_SCHEMES[config.channel.access]
         self._generator = torch.Generator(device=self.device)
+        self.noise_group = 1  # consecutive rows that share each random draw (SimulatorState.fork)
         self._make_spec()
         self._allocate_state()
         self._fixed_sensor_xy = self._initial_layout()
@@ -161,6 +201,45 @@ class UavBlsEnv(EnvBase):
         """The env's random stream (traffic, fading, resampled layouts), for checkpoints to save and restore."""
         return self._generator
 
+    def save_state(self) -> SimulatorState:
+        """A copy of the batch's whole state (see :class:`SimulatorState`)."""
+        rows = TensorDict({key: getattr(self, key).clone() for key in STATE_KEYS}, batch_size=self.batch_size)
+        return SimulatorState(rows, self._generator.get_state(), self.noise_group)
+
+    def load_state(self, state: SimulatorState) -> None:
+        """Continue from ``state`` (of this batch size): stepping with the same actions then
+        reproduces the saved batch's trajectory bit for bit."""
+        rows = state.rows
+        if rows.batch_size != self.batch_size:
+            raise ValueError(
+                f"a state of {rows.batch_size[0]} rows cannot be loaded into an env of {self.batch_size[0]}"
+            )
+        if self.batch_size[0] % state.noise_group:
+            raise ValueError(f"noise_group={state.noise_group} does not divide the batch of {self.batch_size[0]}")
+        for key in STATE_KEYS:
+            getattr(self, key).copy_(rows[key].to(self.device))
+        self._sensor_obs = (self.sensor_xy_m / self._area_m).flatten(-2)
+        self._generator.set_state(state.rng.clone())
+        self.noise_group = state.noise_group
+
+    def observe(self) -> torch.Tensor:
+        """The observation of the current state (what the last reset or step returned)."""
+        return self._observation()
+
+    def _rand(self, shape: torch.Size) -> torch.Tensor:
+        """Uniform draws of ``shape`` (leading dim the batch), shared by each noise group of rows."""
+        return self._grouped(torch.rand, shape)
+
+    def _randn(self, shape: torch.Size) -> torch.Tensor:
+        return self._grouped(torch.randn, shape)
+
+    def _grouped(self, draw, shape: torch.Size) -> torch.Tensor:
+        group = self.noise_group
+        if group == 1:
+            return draw(shape, generator=self._generator, device=self.device)
+        out = draw((shape[0] // group, *shape[1:]), generator=self._generator, device=self.device)
+        return out.repeat_interleave(group, dim=0)
+
     @property
     def start_m(self) -> torch.Tensor:
         """The UAV's start position (2,) [m]."""
@@ -194,7 +273,7 @@ class UavBlsEnv(EnvBase):
         self.generated_total_bits[mask] = 0.0
         self.slot[mask] = 0
         if self.config.layout == "resample" and self.config.sensor_positions_m is None:
-            fresh = torch.rand(*self.sensor_xy_m.shape, generator=self._generator, device=self.device) * self._area_m
+            fresh = self._rand(self.sensor_xy_m.shape) * self._area_m
             self.sensor_xy_m[mask] = fresh[mask]
             self._sensor_obs = (self.sensor_xy_m / self._area_m).flatten(-2)
         zeros_b = torch.zeros(self.batch_size, device=self.device)
@@ -297,12 +376,11 @@ class UavBlsEnv(EnvBase):
 
     def _arrivals(self) -> torch.Tensor:
         """Data arrivals: Bernoulli occurrence, normal volume clipped at zero. Returns the new bits per sensor."""
-        traffic, gen = self.config.traffic, self._generator
-        arrives = torch.rand(self.queue_bits.shape, generator=gen, device=self.device) < traffic.arrival_probability
-        volume = (
-            traffic.volume_mean_bits
-            + traffic.volume_std_bits * torch.randn(self.queue_bits.shape, generator=gen, device=self.device)
-        ).clamp_min(0.0)
+        traffic = self.config.traffic
+        arrives = self._rand(self.queue_bits.shape) < traffic.arrival_probability
+        volume = (traffic.volume_mean_bits + traffic.volume_std_bits * self._randn(self.queue_bits.shape)).clamp_min(
+            0.0
+        )
         generated = volume * arrives
         self.queue_bits += generated
         self.generated_total_bits += generated
@@ -322,7 +400,7 @@ class UavBlsEnv(EnvBase):
                 path_loss_exponent=channel.path_loss_exponent,
                 nlos_kappa=channel.nlos_kappa,
             )
-        is_los = torch.rand(p_los.shape, generator=self._generator, device=self.device) < p_los
+        is_los = self._rand(p_los.shape) < p_los
         large_scale = physics.large_scale_gain(
             dist_m,
             is_los,
@@ -330,9 +408,8 @@ class UavBlsEnv(EnvBase):
             path_loss_exponent=channel.path_loss_exponent,
             nlos_kappa=channel.nlos_kappa,
         )
-        return large_scale * physics.sample_small_scale_power(
-            is_los, rician_K=channel.rician_K, generator=self._generator
-        )
+        real, imag = self._randn(is_los.shape), self._randn(is_los.shape)
+        return large_scale * physics.small_scale_power(is_los, real, imag, rician_K=channel.rician_K)
 
     def _uplink(
         self, dist_m: torch.Tensor, in_range: torch.Tensor, harvested_W: torch.Tensor
