@@ -3,21 +3,25 @@ evaluated at other numbers of sensors and area sizes, next to the Tour, Greedy a
 a policy trained at that number; and a fixed-layout policy on new layouts (how much a one-map
 policy overfits).
 
-``python -m experiments.transfer_study [--algo sac_pp] [--budget-s 600] [--seeds 0 1] [--parallel 2]``
+``python -m experiments.transfer_study [--algo sac_pp] [--train-n 20 10] [--seeds 0 1] [--jobs 2]``
 
-Training (each a fresh process through ``uavbls.train.Training``, ``train.max_wall_s`` = budget,
-one torch thread, ``--parallel`` at once, run folders kept under ``--work-dir`` so a restarted
-study reuses finished runs):
+Training goes through the results store, like Fig. 2 (``uavbls.study``): every run is one job
+of ``python -m uavbls.study -m ... hydra/launcher=<--launcher>``, trained until its held-out
+evaluation reward flattens (evaluations every 51 200 frames, the plateau criterion of
+``profile=converged``) or its frame cap (``--frames``), and reused on any machine while its
+config and its learner's golden fingerprint match. The runs:
+
 - ``tokens_n<N>``: ``model.actor=performer model.tokens=sensors model.critic=set env.layout=resample``
   at ``env.n_sensors=N`` for N in ``--train-n`` (the first is the transfer source, by default 20),
   with batches of 256 (``TOKEN_UPDATES``);
 - ``flat_fixed``: the default flat policy on the default fixed layout, at the source N.
+
 Evaluation (``uavbls.evaluate.evaluate_run``, the CLI's code, on held-out episode seeds, so on
-layouts never seen in training): every token policy of the source N at each ``--eval-n`` and
+layouts never seen in training): the source's token policies at each ``--eval-n`` and
 ``--areas`` (square side, m) on resampled layouts; each ``tokens_n<N>`` at its own N; the flat
-policy on resampled layouts of its N and area. The references come from each evaluation's own
-report, on the same episodes. Prints the training runs' frames and updates and the transfer
-table, writes JSON.
+policy on resampled layouts of its N and area, and on its own layout. Each evaluation is a record
+of the store too (it needs the run's checkpoint once), with the reference policies on the same
+episodes. ``--out`` (JSON), the table and the figure are built from the store alone.
 """
 
 from __future__ import annotations
@@ -25,93 +29,127 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
-import time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uavbls.golden import read_golden
+from uavbls.store import digest, git_commit, read_record, run_key, stale_reason, write_record
+from uavbls.study import compose_train_config, dispatch, write_plan
+
+REPO = Path(__file__).resolve().parents[1]
 OBJECTIVE = "eval/episode_reward"
 TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set", "env.layout=resample"]
 # A token update costs about the same per sample at any batch (docs/generalisation.md), so the
 # off-policy learners train token runs on batches of 256, 4× the updates of the regime's 1024;
 # 32 updates per 1024 frames keep its replay ratio (each transition sampled ≈ 8 times).
 TOKEN_UPDATES = ["algo.batch_size=256", "algo.utd_ratio=0.03125"]
-
-
-def train(run_dir: Path, overrides: list[str], seed: int, budget_s: float) -> str:
-    """Train one run into ``run_dir``; returns the folder. A finished run is reused only when it
-    was trained with these overrides, seed and budget (``study_run.json``), so a study with other
-    settings in the same ``--work-dir`` retrains instead of mixing runs."""
-    from experiments.learning_curves import compose_run
-    from uavbls.train import Training
-
-    settings = {"overrides": overrides, "seed": seed, "budget_s": budget_s}
-    record = run_dir / "study_run.json"
-    if (run_dir / "eval_summary.json").exists() and record.exists() and json.loads(record.read_text()) == settings:
-        return str(run_dir)
-    cfg = compose_run(
-        [*overrides, f"seed={seed}", f"train.max_wall_s={budget_s}", "threads=1", "train.total_frames=1_000_000_000"]
-    )
-    cfg.overwrite = True  # a run cut short, or trained with other settings, starts again
-    Training(cfg, run_dir).run()
-    record.write_text(json.dumps(settings) + "\n")
-    return str(run_dir)
-
-
-def evaluate(run_dir: str, env_overrides: dict[str, Any], episodes: int) -> dict[str, Any]:
-    from uavbls.config import EvaluateConfig
-    from uavbls.evaluate import evaluate_run
-
-    result = evaluate_run(EvaluateConfig(run_dir=run_dir, episodes=episodes), env_overrides)
-    references = {label: summary[OBJECTIVE] for label, summary in result["reference_policies"].items()}
-    return {
-        "policy": result["metrics"][OBJECTIVE],
-        "fairness": result["metrics"]["eval/fairness"],
-        "per_episode": result["per_episode"]["episode_reward"],
-        **references,
-    }
-
-
-def training_record(run_dir: Path) -> dict[str, Any]:
-    """What one training run did: frames, updates, seconds, what stopped it, and its own
-    held-out evaluation (on the layouts of its training config)."""
-    summary = json.loads((run_dir / "eval_summary.json").read_text())
-    return {
-        "frames": summary["frames"],
-        "updates": summary["updates"],
-        "wall_time_s": summary["wall_time_s"],
-        "stopped": summary["stopped"],
-        "eval_reward": summary["metrics"][OBJECTIVE],
-    }
-
-
-def commit() -> str:
-    """The checkout's commit, with a mark when it has uncommitted changes."""
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
-    return head + ("+changes" if dirty.stdout.strip() else "")
+# The converged profile's stop: a plateau of the held-out evaluations, judged every 51 200 frames.
+PLATEAU = ["train.plateau_window=5", "train.plateau_tolerance=10.0"]
+EVAL_EVERY_FRAMES = 51_200
+EVAL_SEED = 20_250_702  # the held-out episodes' seed, as in Fig. 2
 
 
 def area_overrides(side_m: float) -> dict[str, Any]:
     return {"env.area.size_x_m": side_m, "env.area.size_y_m": side_m}
 
 
+def learner_of(algo: str, tokens: bool) -> str:
+    """The golden learner a run belongs to (``uavbls.golden``)."""
+    return f"{algo}_tokens" if tokens else algo
+
+
+def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[str]) -> dict[str, Any]:
+    source = args.train_n[0]
+    runs: dict[str, dict[str, Any]] = {}
+    budget = [*PLATEAU, f"train.eval_every_frames={args.eval_every}", f"train.total_frames={args.frames}"]
+    budget += ["threads=1", "logger=none", "train.progress=false"]
+    for seed in args.seeds:
+        for n in args.train_n:
+            overrides = [*common, *TOKENS, *token_updates, f"env.n_sensors={n}", *budget, f"seed={seed}"]
+            runs[f"tokens_n{n}_s{seed}"] = {
+                "variant": learner_of(args.algo, True),
+                "seed": seed,
+                "overrides": overrides,
+            }
+        overrides = [*common, f"env.n_sensors={source}", *budget, f"seed={seed}"]
+        runs[f"flat_fixed_s{seed}"] = {"variant": learner_of(args.algo, False), "seed": seed, "overrides": overrides}
+    golden = read_golden()["learners"]
+    variants = {spec["variant"] for spec in runs.values()}
+    missing = variants - set(golden)
+    if missing:
+        raise SystemExit(
+            f"no golden fingerprint for {sorted(missing)}: add it to experiments/results/store/golden.json"
+        )
+    return {
+        "study": args.store.name,
+        "store": str(args.store),
+        "work_dir": str(args.work_dir),
+        "threads": 1,
+        "commit": git_commit(REPO),
+        "eval": {"episodes": args.episodes, "seed": EVAL_SEED, "checkpoint": "latest"},
+        "golden": {v: golden[v]["fingerprint"] for v in variants},
+        "runs": runs,
+    }
+
+
+def transfer_evaluation(plan: dict[str, Any], run: str, env_overrides: dict[str, Any]) -> dict[str, Any]:
+    """The store's record of ``run``'s policy evaluated on ``env_overrides``, made once from its checkpoint."""
+    from uavbls.config import EvaluateConfig
+    from uavbls.evaluate import evaluate_run
+
+    store = Path(plan["store"])
+    trained = read_record(store / f"{run}.json")
+    assert trained is not None
+    episodes = plan["eval"]["episodes"]
+    key = digest({"run": trained["key"], "env": env_overrides, "episodes": episodes, "seed": EVAL_SEED})
+    slug = "_".join(f"{k.removeprefix('env.')}={v}" for k, v in sorted(env_overrides.items())) or "own"
+    path = store / "evaluations" / f"{run}__{slug}.json"
+    record = read_record(path)
+    if stale_reason(record, key=key, golden=trained["golden"]) is None:
+        assert record is not None
+        return record
+    run_dir = Path(plan["work_dir"]) / "runs" / f"{run}-{trained['key']}"
+    if not run_dir.is_dir():
+        raise SystemExit(f"{path} is missing and so is the run folder {run_dir} it would be evaluated from")
+    result = evaluate_run(EvaluateConfig(run_dir=str(run_dir), episodes=episodes, seed=EVAL_SEED), env_overrides)
+    record = {
+        "study": plan["study"],
+        "run": run,
+        "key": key,
+        "golden": trained["golden"],
+        "commit": plan["commit"],
+        "env_overrides": env_overrides,
+        "policy": result["metrics"][OBJECTIVE],
+        "fairness": result["metrics"]["eval/fairness"],
+        "collected_share": result["metrics"]["eval/data_bits"] / max(result["metrics"]["eval/generated_bits"], 1.0),
+        "per_episode": result["per_episode"]["episode_reward"],
+        "references": {label: summary[OBJECTIVE] for label, summary in result["reference_policies"].items()},
+    }
+    write_record(path, record)
+    return record
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", default="sac_pp")
-    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 5, 10, 30, 50])
+    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 10])
     parser.add_argument("--eval-n", type=int, nargs="+", default=[5, 10, 20, 30, 50])
     parser.add_argument("--areas", type=float, nargs="+", default=[400.0, 600.0], help="square area sides [m]")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument("--budget-s", type=float, default=600.0)
+    parser.add_argument(
+        "--frames", type=int, default=3_072_000, help="each run's frame cap (it stops earlier at its plateau)"
+    )
+    parser.add_argument("--eval-every", type=int, default=EVAL_EVERY_FRAMES, help="frames between evaluations")
     parser.add_argument("--episodes", type=int, default=16)
-    parser.add_argument("--parallel", type=int, default=2)
+    parser.add_argument("--jobs", type=int, default=2, help="joblib lanes")
+    parser.add_argument("--launcher", default="joblib", help="joblib | submitit_local | slurm_cluster | basic")
     parser.add_argument("--work-dir", type=Path, default=Path("outputs/transfer_study"))
+    parser.add_argument(
+        "--store", type=Path, default=None, help="default: experiments/results/store/transfer_study-<algo>"
+    )
     parser.add_argument("--out", type=Path, default=Path("experiments/results/transfer_study.json"))
     parser.add_argument("--quick", action="store_true", help="a smoke run: tiny scenario and budget, one seed")
     parser.add_argument("--report", action="store_true", help="only print the table and draw the figure of --out")
@@ -119,58 +157,82 @@ def main() -> None:
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
         return
+    args.store = (args.store or REPO / "experiments" / "results" / "store" / f"transfer_study-{args.algo}").resolve()
+    args.work_dir = args.work_dir.resolve()
     common, token_updates = [f"algo={args.algo}"], TOKEN_UPDATES
     if args.quick:
         args.train_n, args.eval_n, args.areas, args.seeds = [4, 6], [4, 6], [400.0, 500.0], [0]
-        args.budget_s, args.episodes = 5.0, 2
-        common += ["env.horizon_slots=20", "train.n_envs=8", "algo.frames_per_batch=32", "algo.batch_size=32"]
-        common += ["algo.init_random_frames=64", "train.eval_every_frames=256", "eval.episodes=2"]
+        args.frames, args.episodes, args.eval_every = 512, 2, 256
+        common += ["regime=per_frame", "env.horizon_slots=20", "train.n_envs=8", "algo.frames_per_batch=32"]
+        common += ["algo.batch_size=32", "algo.init_random_frames=64", "eval.episodes=2"]
         common += ["model.d_model=16", "model.n_features=8", "replay.capacity=10000"]
         token_updates = ["algo.batch_size=16", "algo.utd_ratio=0.0625"]
     from uavbls.algos import get_algorithm
 
     if not get_algorithm(args.algo).uses_replay:
         token_updates = []  # PPO has minibatches, not replayed batches
-    source = args.train_n[0]
-    runs: dict[str, tuple[list[str], int]] = {}
-    for seed in args.seeds:
-        for n in args.train_n:
-            runs[f"tokens_n{n}/s{seed}"] = ([*common, *TOKENS, *token_updates, f"env.n_sensors={n}"], seed)
-        runs[f"flat_fixed/s{seed}"] = ([*common, f"env.n_sensors={source}"], seed)
-    start, trained_at = time.time(), commit()
-    with ProcessPoolExecutor(args.parallel, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
-        futures = {
-            name: pool.submit(train, args.work_dir / name.replace("/", "_"), overrides, seed, args.budget_s)
-            for name, (overrides, seed) in runs.items()
+    plan = plan_study(args, common, token_updates)
+    plan_path = write_plan(args.work_dir / "plan.json", plan)
+    dispatch(plan_path, list(plan["runs"]), launcher=args.launcher, jobs=args.jobs)
+    results = assemble(plan, args)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {args.out}")
+    report(results, args.out.with_suffix(".png"))
+
+
+def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+    """The study's rows, every one from a store record (evaluations made once, then reused)."""
+    store, source = Path(plan["store"]), args.train_n[0]
+    runs = {}
+    for name, spec in plan["runs"].items():
+        record = read_record(store / f"{name}.json")
+        key = run_key(compose_train_config(spec["overrides"]))
+        reason = stale_reason(record, key=key, golden=plan["golden"][spec["variant"]])
+        if reason is not None:
+            raise SystemExit(f"{name} has no current record in {store}: {reason}")
+        assert record is not None
+        runs[name] = {
+            "frames": record["frames"],
+            "updates": record["updates"],
+            "train_s": record["train_s"],
+            "stopped": record["stopped"],
+            "eval_reward": record["held_out"]["metrics"][OBJECTIVE],
+            "commit": record["commit"],
         }
-        folders = {name: future.result() for name, future in futures.items()}
     results: dict[str, Any] = {
         "command": " ".join(["python -m experiments.transfer_study", *sys.argv[1:]]),
-        "commit": trained_at,
-        "train_s": time.time() - start,
-        "budget_s": args.budget_s,
-        "runs": {name: training_record(Path(folder)) for name, folder in folders.items()},
+        "store": str(store.relative_to(REPO)) if store.is_relative_to(REPO) else str(store),
+        "frame_cap": args.frames,
+        "runs": runs,
         "rows": [],
     }
+
+    def evaluated(run: str, overrides: dict[str, Any]) -> dict[str, Any]:
+        record = transfer_evaluation(plan, run, overrides)
+        return {
+            "policy": record["policy"],
+            "fairness": record["fairness"],
+            "collected_share": record["collected_share"],
+            "per_episode": record["per_episode"],
+            **record["references"],
+        }
+
     for seed in args.seeds:
         for n in args.eval_n:
             for side in args.areas:
                 overrides = {"env.n_sensors": n, "env.layout": "resample", **area_overrides(side)}
                 row = {"seed": seed, "eval_n": n, "area_m": side, "trained": f"tokens_n{source}"}
-                row.update(evaluate(folders[f"tokens_n{source}/s{seed}"], overrides, args.episodes))
-                own = f"tokens_n{n}/s{seed}"
-                if own in folders and side == args.areas[0]:
-                    row["trained_at_this_n"] = evaluate(folders[own], overrides, args.episodes)["policy"]
+                row.update(evaluated(f"tokens_n{source}_s{seed}", overrides))
+                own = f"tokens_n{n}_s{seed}"
+                if own in runs and side == args.areas[0]:
+                    row["trained_at_this_n"] = evaluated(own, overrides)["policy"]
                 results["rows"].append(row)
         flat = {"env.layout": "resample", **area_overrides(args.areas[0])}
         row = {"seed": seed, "eval_n": source, "area_m": args.areas[0], "trained": "flat_fixed"}
-        results["rows"].append({**row, **evaluate(folders[f"flat_fixed/s{seed}"], flat, args.episodes)})
-        fixed = evaluate(folders[f"flat_fixed/s{seed}"], {}, args.episodes)["policy"]
-        results["rows"][-1]["on_its_training_layout"] = fixed
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=1) + "\n")
-    print(f"wrote {args.out}")
-    report(results, args.out.with_suffix(".png"))
+        results["rows"].append({**row, **evaluated(f"flat_fixed_s{seed}", flat)})
+        results["rows"][-1]["on_its_training_layout"] = evaluated(f"flat_fixed_s{seed}", {})["policy"]
+    return results
 
 
 def interval(rows: list[dict[str, Any]], key: str = "per_episode") -> str:
@@ -187,11 +249,12 @@ def interval(rows: list[dict[str, Any]], key: str = "per_episode") -> str:
 def report(results: dict[str, Any], figure: Path) -> None:
     """The study's table (printed, markdown) and its figure, from the JSON record."""
     rows = results["rows"]
-    print("| training run | frames | updates | seconds | stopped by | its own held-out evaluation |")
+    print("| training run | frames | updates | training s | stopped by | its own held-out evaluation |")
     print("|---|---:|---:|---:|---|---:|")
     for name, run in sorted(results.get("runs", {}).items()):
+        seconds = run.get("train_s", run.get("wall_time_s"))
         print(
-            f"| {name} | {run['frames']} | {run['updates']} | {run['wall_time_s']:.0f} | {run['stopped']} "
+            f"| {name} | {run['frames']} | {run['updates']} | {seconds:.0f} | {run['stopped']} "
             f"| {run['eval_reward']:+.1f} |"
         )
     print()

@@ -6,7 +6,6 @@ import json
 
 import pytest
 import torch
-import yaml
 from conftest import REPO, run_cli, tiny_overrides
 from tensordict import TensorDict
 
@@ -177,54 +176,38 @@ def test_evaluation_layouts_are_never_training_layouts_and_repeat_for_one_seed(c
 
 
 @pytest.mark.slow
-def test_the_transfer_study_trains_evaluates_and_reports(tmp_path):
-    out = tmp_path / "transfer.json"
-    args = ["--quick", "--parallel", "2", "--work-dir", str(tmp_path / "runs"), "--out", str(out)]
+def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_path):
+    out, store = tmp_path / "transfer.json", tmp_path / "store"
+    args = ["--quick", "--jobs", "2", "--work-dir", str(tmp_path / "work"), "--store", str(store), "--out", str(out)]
     result = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     results = json.loads(out.read_text())
     rows, runs = results["rows"], results["runs"]
-    assert set(runs) == {"tokens_n4/s0", "tokens_n6/s0", "flat_fixed/s0"}
-    assert all(run["updates"] > 0 and run["stopped"] in ("max_wall_s", "total_frames") for run in runs.values())
-    assert "| tokens_n6/s0 |" in result.stdout  # the training-run table
+    assert set(runs) == {"tokens_n4_s0", "tokens_n6_s0", "flat_fixed_s0"}
+    assert all(run["updates"] > 0 and run["stopped"] in ("plateau", "total_frames") for run in runs.values())
+    assert "| tokens_n6_s0 |" in result.stdout  # the training-run table
     # The token runs train on the study's token batches, the flat run on its regime's.
-    token_config = yaml.safe_load((tmp_path / "runs" / "tokens_n4_s0" / "config.yaml").read_text())
-    flat_config = yaml.safe_load((tmp_path / "runs" / "flat_fixed_s0" / "config.yaml").read_text())
-    assert (token_config["algo"]["batch_size"], flat_config["algo"]["batch_size"]) == (16, 32)
-    settings = json.loads((tmp_path / "runs" / "tokens_n4_s0" / "study_run.json").read_text())
-    assert settings["seed"] == 0 and "model.critic=set" in settings["overrides"]
+    token = json.loads((store / "tokens_n4_s0.json").read_text())
+    flat = json.loads((store / "flat_fixed_s0.json").read_text())
+    assert (token["config"]["algo"]["batch_size"], flat["config"]["algo"]["batch_size"]) == (16, 32)
+    assert token["variant"] == "sac_pp_tokens" and flat["variant"] == "sac_pp"
+    assert "model.critic=set" in token["overrides"] and not any("wall" in o for o in token["overrides"])
     token_rows = [r for r in rows if r["trained"] == "tokens_n4"]
     assert {(r["eval_n"], r["area_m"]) for r in token_rows} == {(4, 400.0), (4, 500.0), (6, 400.0), (6, 500.0)}
     assert all(len(r["per_episode"]) == 2 and {"tour", "greedy_full", "random"} <= set(r) for r in rows)
+    assert all(0 <= r["collected_share"] <= 1 for r in rows)
     assert [r["trained_at_this_n"] is not None for r in token_rows if r["area_m"] == 400.0] == [True, True]
-    flat = [r for r in rows if r["trained"] == "flat_fixed"]
-    assert len(flat) == 1 and "on_its_training_layout" in flat[0]
+    flat_rows = [r for r in rows if r["trained"] == "flat_fixed"]
+    assert len(flat_rows) == 1 and "on_its_training_layout" in flat_rows[0]
     assert out.with_suffix(".png").exists() and "| tokens_n4 | 6 | 500 |" in result.stdout
+    evaluations = sorted(p.name for p in (store / "evaluations").glob("*.json"))
+    # the source at 2 N × 2 areas (its own N at 400 m is also its "trained at this N"), N=6 at its own N, the flat policy twice
+    assert len(evaluations) == 7 and "flat_fixed_s0__own.json" in evaluations
 
+    # Started again, every run and every evaluation comes from the store: the work folder can go.
+    import shutil
 
-def test_the_transfer_study_reuses_a_finished_run_only_with_its_own_settings(tmp_path, monkeypatch):
-    import uavbls.train
-    from experiments import transfer_study
-
-    trained: list[float] = []
-
-    class RecordingTraining:
-        """Stands in for uavbls.train.Training: records the budget and writes a summary."""
-
-        def __init__(self, cfg, run_dir):
-            self.cfg, self.run_dir = cfg, run_dir
-
-        def run(self):
-            trained.append(self.cfg.train.max_wall_s)
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            (self.run_dir / "eval_summary.json").write_text("{}")
-
-    monkeypatch.setattr(uavbls.train, "Training", RecordingTraining)
-    run_dir, overrides = tmp_path / "tokens_n5_s0", ["algo=sac", "env.n_sensors=5"]
-    transfer_study.train(run_dir, overrides, 0, 60.0)
-    transfer_study.train(run_dir, overrides, 0, 60.0)  # the same settings: reused
-    transfer_study.train(run_dir, overrides, 0, 90.0)  # another budget: retrained
-    transfer_study.train(run_dir, overrides, 1, 90.0)  # another seed: retrained
-    (run_dir / "study_run.json").unlink()
-    transfer_study.train(run_dir, overrides, 1, 90.0)  # a summary without its settings: retrained
-    assert trained == [60.0, 90.0, 90.0, 90.0]
+    shutil.rmtree(tmp_path / "work" / "runs")
+    again = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert json.loads(out.read_text())["rows"] == rows
