@@ -83,7 +83,16 @@ def test_planning_on_the_true_future_with_only_the_tour_to_choose_reproduces_the
     env = UavBlsEnv(SMALL, batch_size=4, seed=0)
     tour = evaluate(env, make_baseline("tour", env), seed=11)[1]["episode_reward"]
     planner = make_baseline(
-        "mpc", env, horizon=8, samples=2, iterations=1, elites=1, noise_std=0.0, tail=40, hindsight=True
+        "mpc",
+        env,
+        seed_policy="tour",
+        horizon=8,
+        samples=2,
+        iterations=1,
+        elites=1,
+        noise_std=0.0,
+        tail=40,
+        hindsight=True,
     )
     planned = evaluate(env, planner, seed=11)[1]["episode_reward"]
     assert planned == pytest.approx(tour, abs=1e-4)
@@ -95,7 +104,7 @@ def test_planning_on_the_true_future_with_only_the_tour_to_choose_reproduces_the
 def test_the_rollout_planner_on_the_true_future_improves_on_the_tour_and_the_causal_one_on_the_tour_too():
     env = UavBlsEnv(SMALL, batch_size=4, seed=0)
     tour = evaluate(env, make_baseline("tour", env), seed=11)[0]["eval/episode_reward"]
-    settings = {"horizon": 8, "samples": 16, "iterations": 2, "tail": 40}
+    settings = {"seed_policy": "tour", "horizon": 8, "samples": 16, "iterations": 2, "tail": 40, "noise_std": 0.3}
     hindsight = evaluate(env, make_baseline("mpc", env, **settings, hindsight=True), seed=11)[0]
     causal = evaluate(env, make_baseline("mpc", env, **settings), seed=11)[0]
     assert hindsight["eval/episode_reward"] > tour + 1.0  # measured +26.2 against +24.3

@@ -35,17 +35,18 @@ from uavbls.envs.uav_bls import SimulatorState, UavBlsEnv, unwrap
 
 @dataclass(frozen=True)
 class MpcConfig:
-    """The planner's settings; the defaults are the tuned starting point (docs/algorithms.md)."""
+    """The planner's settings. The defaults are the best of ``python -m experiments.tune_mpc``'s
+    sweep on its tuning episodes (experiments/results/tune_mpc.json, docs/algorithms.md)."""
 
     horizon: int = 20  # slots each candidate sequence looks ahead
     samples: int = 64  # candidate sequences per episode and iteration
-    iterations: int = 3  # refinements of the plan per decision
-    noise_std: float = 0.3  # std of the perturbation of each action component (actions in [-1, 1])
+    iterations: int = 2  # refinements of the plan per decision
+    noise_std: float = 0.5  # std of the perturbation of each action component (actions in [-1, 1])
     noise_smoothing: float = 0.8  # AR(1) coefficient ρ of the perturbation along the horizon (0: white)
     method: str = "cem"  # "cem": the mean of the elites; "mppi": exponential weights over all samples
     elites: int = 8  # CEM: the best candidates the plan moves to
     temperature: float = 0.5  # MPPI: λ, in units of the candidates' reward spread
-    seed_policy: str | None = "tour"  # a baseline rolled out as a candidate and the first plan; None: none
+    seed_policy: str | None = None  # a baseline rolled out as a candidate and the first plan ("tour"); None: none
     # slots the seed policy carries every candidate on past the horizon, so that a candidate is
     # scored by where it leaves the episode (the rollout algorithm), not by its horizon alone
     tail: int = 0
@@ -72,7 +73,7 @@ class MpcConfig:
 class MpcPolicy(BaselinePolicy):
     """Receding-horizon sampling planner on the true simulator (see the module docstring)."""
 
-    def __init__(self, env, seed_policy: str | object | None = "tour", **settings):
+    def __init__(self, env, seed_policy: str | object | None = None, **settings):
         super().__init__(env)
         custom = seed_policy if seed_policy is not None and not isinstance(seed_policy, str) else None
         self.settings = MpcConfig(seed_policy="custom" if custom is not None else seed_policy, **settings)
