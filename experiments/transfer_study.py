@@ -104,7 +104,15 @@ def transfer_evaluation(plan: dict[str, Any], run: str, env_overrides: dict[str,
     trained = read_record(store / f"{run}.json")
     assert trained is not None
     episodes = plan["eval"]["episodes"]
-    key = digest({"run": trained["key"], "env": env_overrides, "episodes": episodes, "seed": EVAL_SEED})
+    key = digest(
+        {
+            "run": trained["key"],
+            "env": env_overrides,
+            "episodes": episodes,
+            "seed": EVAL_SEED,
+            "planner": plan.get("planner", False),
+        }
+    )
     slug = "_".join(f"{k.removeprefix('env.')}={v}" for k, v in sorted(env_overrides.items())) or "own"
     path = store / "evaluations" / f"{run}__{slug}.json"
     record = read_record(path)
@@ -114,7 +122,10 @@ def transfer_evaluation(plan: dict[str, Any], run: str, env_overrides: dict[str,
     run_dir = Path(plan["work_dir"]) / "runs" / f"{run}-{trained['key']}"
     if not run_dir.is_dir():
         raise SystemExit(f"{path} is missing and so is the run folder {run_dir} it would be evaluated from")
-    result = evaluate_run(EvaluateConfig(run_dir=str(run_dir), episodes=episodes, seed=EVAL_SEED), env_overrides)
+    planner = bool(plan.get("planner", False))
+    result = evaluate_run(
+        EvaluateConfig(run_dir=str(run_dir), episodes=episodes, seed=EVAL_SEED, planner=planner), env_overrides
+    )
     record = {
         "study": plan["study"],
         "run": run,
@@ -151,6 +162,9 @@ def main() -> None:
         "--store", type=Path, default=None, help="default: experiments/results/store/transfer_study-<algo>"
     )
     parser.add_argument("--out", type=Path, default=Path("experiments/results/transfer_study.json"))
+    parser.add_argument(
+        "--planner", action="store_true", help="score the MPC planner beside the Tour in every cell (≈ 0.3 s per slot)"
+    )
     parser.add_argument("--quick", action="store_true", help="a smoke run: tiny scenario and budget, one seed")
     parser.add_argument("--report", action="store_true", help="only print the table and draw the figure of --out")
     args = parser.parse_args()
@@ -172,6 +186,7 @@ def main() -> None:
     if not get_algorithm(args.algo).uses_replay:
         token_updates = []  # PPO has minibatches, not replayed batches
     plan = plan_study(args, common, token_updates)
+    plan["planner"] = args.planner
     plan_path = write_plan(args.work_dir / "plan.json", plan)
     dispatch(plan_path, list(plan["runs"]), launcher=args.launcher, jobs=args.jobs)
     results = assemble(plan, args)
@@ -260,9 +275,9 @@ def report(results: dict[str, Any], figure: Path) -> None:
     print()
     print(
         "| trained | eval N | area (m) | policy (95 % CI over seeds and episodes) | trained at this N "
-        "| on its training layout | Tour | Greedy P_max | random |"
+        "| on its training layout | Tour | Greedy P_max | random | MPC planner (--planner) |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     keys = sorted({(r["trained"], r["eval_n"], r["area_m"]) for r in rows})
     for trained, n, side in keys:
         mine = [r for r in rows if (r["trained"], r["eval_n"], r["area_m"]) == (trained, n, side)]
@@ -273,7 +288,8 @@ def report(results: dict[str, Any], figure: Path) -> None:
 
         print(
             f"| {trained} | {n} | {side:.0f} | {interval(mine)} | {mean('trained_at_this_n')} "
-            f"| {mean('on_its_training_layout')} | {mean('tour')} | {mean('greedy_full')} | {mean('random')} |"
+            f"| {mean('on_its_training_layout')} | {mean('tour')} | {mean('greedy_full')} | {mean('random')} "
+            f"| {mean('mpc')} |"
         )
     import matplotlib
 

@@ -132,3 +132,12 @@ def test_the_reward_bound_is_above_every_policy_and_exact_where_it_can_be():
     free = EnvConfig(n_sensors=5, horizon_slots=40, reward=RewardConfig(alpha=0.0, beta=2.0, gamma=0.5))
     generated = torch.tensor([1e6, 3e6])
     assert reward_upper_bound(free, generated).tolist() == pytest.approx([40 * 0.5 + 2.0, 40 * 0.5 + 6.0])
+
+
+def test_the_planner_is_one_flag_away_in_every_reference_table():
+    from uavbls.scoring import reference_summaries
+
+    env = UavBlsEnv(EnvConfig(n_sensors=4, horizon_slots=6), batch_size=2, seed=0)
+    assert "mpc" not in reference_summaries(env, seed=1)
+    with_planner = reference_summaries(env, seed=1, planner=True)
+    assert {"random", "greedy_full", "tour", "mpc"} == set(with_planner)

@@ -285,6 +285,9 @@ class EvaluateConfig:
     episodes: int = 16  # evaluated in parallel as one batch
     seed: int | None = None  # episode seed; None = training seed + 2 × eval.seed_offset (held out)
     device: str = "cpu"  # "cpu" | "cuda" | "cuda:N" | "auto"
+    # Also score the model-predictive planner (uavbls.planner, its defaults) on the same episodes,
+    # beside the Tour and Greedy: ≈ 0.3 s per slot for 8 episodes on one CPU core (docs/algorithms.md)
+    planner: bool = False
     # Evaluate on another scenario than the run's (zero-shot transfer): only the env.* keys given
     # on the command line change the run's env config, e.g. env.n_sensors=40 env.layout=resample
     # env.area.size_x_m=600. A policy tied to N is refused a different env.n_sensors.

@@ -110,7 +110,7 @@ def evaluate_run(args: EvaluateConfig, env_overrides: dict[str, Any] | None = No
         device=str(device),
         evaluation=evaluation,
         reward_bound=reward_upper_bound(config.env, torch.tensor(evaluation[1]["generated_bits"])),
-        references=reference_summaries(env, seed=seed),
+        references=reference_summaries(env, seed=seed, planner=args.planner),
         checkpoint=str(path),
         env_overrides=env_overrides,
     )

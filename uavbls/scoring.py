@@ -92,15 +92,14 @@ REFERENCE_POLICIES: tuple[tuple[str, str, dict[str, Any]], ...] = (
 )
 
 
-def reference_summaries(env: EnvBase, *, seed: int) -> dict[str, dict[str, float]]:
+def reference_summaries(env: EnvBase, *, seed: int, planner: bool = False) -> dict[str, dict[str, float]]:
     """Each reference policy's evaluation summary on the episodes of ``seed`` (on resampled
-    layouts too: the Tour plans each episode's own map)."""
+    layouts too: the Tour plans each episode's own map); ``planner`` adds the model-predictive
+    planner (``uavbls.planner`` at its defaults), which costs far more than the others."""
     from uavbls.baselines import make_baseline
 
-    return {
-        label: evaluate(env, make_baseline(name, env, **kwargs), seed=seed)[0]
-        for label, name, kwargs in REFERENCE_POLICIES
-    }
+    policies = [*REFERENCE_POLICIES, *([("mpc", "mpc", {})] if planner else [])]
+    return {label: evaluate(env, make_baseline(name, env, **kwargs), seed=seed)[0] for label, name, kwargs in policies}
 
 
 def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:
