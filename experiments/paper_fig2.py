@@ -1,25 +1,31 @@
-"""Reproduce the paper's Fig. 2: ``python -m experiments.paper_fig2 profile=quick|full|tiny``.
+"""Reproduce the paper's Fig. 2: ``python -m experiments.paper_fig2 profile=converged|quick|full|tiny``.
 
 The pipeline, top to bottom (config: ``conf/fig2/paper_fig2.yaml`` and ``conf/fig2/profile/``):
 
-1. **train** every learning policy (SAC-PP, SAC, TQC, TD3, PPO and the ablations SAC + PER and
-   SAC + Performer) on every seed with the same budget, one ``python -m uavbls.train`` run at a
-   time into ``<out_dir>/runs/<policy>_s<seed>``; a run whose ``eval_summary.json`` exists is
-   reused, so an interrupted pipeline continues where it stopped;
-2. **evaluate** each run with ``python -m uavbls.evaluate`` on the same held-out episode seed and
-   episode count, and the non-learning baselines (``uavbls.baselines``) in-process on the same
-   env, seed and episodes, so every policy meets the same traffic in each episode;
-3. **statistics** (``uavbls.stats``): learning curves with bootstrap intervals across seeds, per
-   episode means with run-and-episode bootstrap intervals, and rliable's IQM and probability of
-   improvement with stratified bootstrap intervals (one stratum per held-out episode);
+1. **baselines**: the non-learning policies (``uavbls.baselines``, the MPC planner included) on
+   the study's held-out episodes, each kept as a record of the results store
+   (``uavbls.store``, ``<store_dir>/baseline_<name>.json``) and reused while current;
+2. **train** every learning policy (SAC-PP, SAC, TQC, TD3, PPO and the ablations SAC + PER and
+   SAC + Performer) on every seed with the same budget, counted in frames: one job per run of
+   ``python -m uavbls.study -m ... hydra/launcher=<launcher>`` (``uavbls.study``), which reuses the
+   store's record of a run while its config and its learner's golden fingerprint match, and
+   otherwise trains it, scores it on the held-out episodes and writes its record;
+3. **statistics** (``uavbls.stats``), from the store's records alone: learning curves with
+   bootstrap intervals across seeds, per-episode means with run-and-episode bootstrap intervals,
+   rliable's IQM and probability of improvement with stratified bootstrap intervals (one stratum
+   per held-out episode), convergence speed and stability, and the paper's claims, each checked
+   on the metric it is stated for;
 4. **outputs** in ``<out_dir>``: ``fig2.png`` (a–d, also as ``fig2a.png`` … ``fig2d.png``),
-   ``aggregates.png``, ``trajectories/<policy>.png``, ``results.csv``, ``results.json`` and
-   ``results.md``.
+   ``aggregates.png``, ``plateaus.png``, ``trajectories/<policy>.png``, ``results.csv``,
+   ``results.json`` and ``results.md``; ``docs=docs/results.md`` re-renders that page's blocks.
+
+``report_only=true`` skips training and redraws everything from the store, on any machine.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import logging
 import os
@@ -63,6 +69,7 @@ PANELS = {
 OBJECTIVE = "episode_reward"
 COLLECTED_SHARE = "collected_share"  # data collected / data the sensors generated in the episode
 METRICS = (OBJECTIVE, *PANELS, COLLECTED_SHARE)
+PLANNER = "mpc"  # the baseline that "of planner" divides by: the model-predictive planner
 
 
 @dataclass
@@ -269,7 +276,16 @@ def baseline_fingerprint() -> str:
     from uavbls.envs.config import AreaConfig, EnvConfig
 
     env = UavBlsEnv(EnvConfig(n_sensors=4, horizon_slots=20, area=AreaConfig()), batch_size=2, seed=0)
-    return digest({name: evaluate(env, make_baseline(name, env), seed=1)[1] for name in ("tour", "greedy", "sweep")})
+    small_planner = {"horizon": 3, "samples": 4, "iterations": 1, "elites": 2}
+    scores = {name: evaluate(env, make_baseline(name, env), seed=1)[1] for name in ("tour", "greedy", "sweep")}
+    scores["mpc"] = evaluate(env, make_baseline("mpc", env, **small_planner), seed=1)[1]
+    return digest(scores)
+
+
+def baseline_settings(env: UavBlsEnv, name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+    policy = make_baseline(name, env, **kwargs)
+    settings = getattr(policy, "settings", None)
+    return dataclasses.asdict(settings) if settings is not None else {}
 
 
 def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *, train: bool) -> dict[str, Any]:
@@ -291,6 +307,8 @@ def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *
                     "env": env_config,
                     "baseline": spec.name,
                     "kwargs": kwargs,
+                    # a planner's full settings: a change of its defaults is another baseline
+                    "settings": baseline_settings(env, spec.name, kwargs),
                     "eval_seed": cfg.eval_seed,
                     "episodes": cfg.eval_episodes,
                 }
@@ -748,17 +766,20 @@ def study_tables(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
         f"Cells: estimate [{cfg.confidence:.0%} percentile bootstrap interval]. Means per episode resample runs and "
         "then episodes within runs; the IQM and the probability of improvement use rliable's stratified bootstrap "
         "(runs resampled within each held-out episode). A deterministic baseline is one run, so its IQM interval is "
-        "a point. *Collected* is the share of the data the sensors generated that reached the UAV.",
+        "a point. *Of planner*: the episode reward as a share of the MPC planner's on the same episodes. "
+        "*Collected*: the share of the data the sensors generated that reached the UAV.",
         "",
-        f"| policy | kind | runs | episode reward | {' | '.join(PANELS[k][1] for k in PANELS)} | collected | "
-        f"IQM reward | P({reference} > policy) |",
-        "|---|---|---|---|" + "---|" * len(PANELS) + "---|---|---|",
+        f"| policy | kind | runs | episode reward | of planner | {' | '.join(PANELS[k][1] for k in PANELS)} | "
+        f"collected | IQM reward | P({reference} > policy) |",
+        "|---|---|---|---|---|" + "---|" * len(PANELS) + "---|---|---|",
     ]
+    planner = stats["means"].get(PLANNER, {}).get(OBJECTIVE, {}).get("estimate")
     for p in policies:
         m = stats["means"][p.id]
         poi = stats["probability_of_improvement"].get(p.id)
+        share = f"{100 * m[OBJECTIVE]['estimate'] / planner:.0f} %" if planner else "—"
         lines.append(
-            f"| {p.label} | {p.kind} | {p.scores[OBJECTIVE].shape[0]} | {cell(m[OBJECTIVE])} | "
+            f"| {p.label} | {p.kind} | {p.scores[OBJECTIVE].shape[0]} | {cell(m[OBJECTIVE])} | {share} | "
             + " | ".join(cell(m[k], PANELS[k][2]) for k in PANELS)
             + f" | {cell(m[COLLECTED_SHARE], 100, 1)} % | {cell(stats['iqm'][p.id])} | {cell(poi) if poi else '—'} |"
         )
@@ -915,7 +936,12 @@ def paper_claims(policies: list[Policy], stats: dict[str, Any], speed: dict[str,
             OBJECTIVE
         ], f"{fmt('sac_pp', OBJECTIVE)} against the best non-learning {fmt(best, OBJECTIVE)}"
 
-    claim("SAC-PP outperforms the non-learning schemes (reward)", "eval/episode_reward", {"sac_pp"}, beats_baselines)
+    claim(
+        "(not a claim of the paper) SAC-PP scores above every non-learning policy here, the planner included",
+        "eval/episode_reward",
+        {"sac_pp"},
+        beats_baselines,
+    )
 
     def most_stable() -> tuple[bool, str]:
         spread = {pid: e["seed_std"] for pid, e in speed["policies"].items() if e["seed_std"] is not None}

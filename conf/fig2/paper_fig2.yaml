@@ -28,6 +28,9 @@ baselines:
   greedy: {label: Greedy, name: greedy}
   greedy_full: {label: Greedy (P_max), name: greedy, kwargs: {power: full}}
   tour: {label: Tour, name: tour}
+  # The model-predictive planner on the true simulator at its documented defaults (uavbls/planner.py,
+  # docs/algorithms.md): the reference the learners are measured against ("of planner").
+  mpc: {label: MPC planner, name: mpc}
 
 hydra:
   run:
