@@ -45,7 +45,7 @@ from uavbls.baselines import make_baseline
 from uavbls.envs import UavBlsEnv
 from uavbls.golden import GOLDEN_FILE, read_golden
 from uavbls.plots import plot_trajectory
-from uavbls.scoring import evaluate
+from uavbls.scoring import evaluate, reward_upper_bound
 from uavbls.stats import (
     Interval,
     bootstrap_ci,
@@ -290,10 +290,7 @@ def baseline_settings(env: UavBlsEnv, name: str, kwargs: dict[str, Any]) -> dict
 
 def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *, train: bool) -> dict[str, Any]:
     """Each baseline's record (per seed for a seeded one) on the study's held-out episodes."""
-    from uavbls.envs.config import EnvConfig
-
-    typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EnvConfig), env_config))
-    assert isinstance(typed, EnvConfig)
+    typed = typed_env(env_config)
     fingerprint = baseline_fingerprint()
     env = UavBlsEnv(typed, batch_size=cfg.eval_episodes, seed=0)
     results: dict[str, list[dict[str, Any]]] = {}
@@ -718,6 +715,7 @@ def write_tables(result: dict[str, Any], cfg: Fig2Config, out_dir: Path) -> None
         "claims": result["claims"],
         "pending": result["pending"],
         "overrides": result["overrides"],
+        "reward_bound": result["reward_bound"],
     }
     (out_dir / "results.json").write_text(json.dumps(summary, indent=1))
     lines = [
@@ -783,8 +781,14 @@ def study_tables(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
             + " | ".join(cell(m[k], PANELS[k][2]) for k in PANELS)
             + f" | {cell(m[COLLECTED_SHARE], 100, 1)} % | {cell(stats['iqm'][p.id])} | {cell(poi) if poi else '—'} |"
         )
+    best = max(policies, key=lambda p: stats["means"][p.id][OBJECTIVE]["estimate"])
+    best_reward = stats["means"][best.id][OBJECTIVE]["estimate"]
     return [
         *lines,
+        "",
+        f"The analytic upper bound of the episode reward on these episodes (all generated data collected, "
+        f"fairness 1 in every slot, the least power; docs/model.md §3.4) is {result['reward_bound']:.1f}; the best "
+        f"policy here, {best.label}, reaches {100 * best_reward / result['reward_bound']:.0f} % of it.",
         "",
         *training_table(policies, cfg),
         *convergence_table(result["convergence"], policies),
@@ -1097,8 +1101,9 @@ def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, An
         log.warning("%s is not in the report: %s", name, reason)
     if not records:
         raise RuntimeError(f"the store {store} holds no current record of this study's runs: train them first")
-    baselines = baseline_records(cfg, study_env(cfg, records), store, train=False)
-    result = analyse(cfg, records, baselines, pending, overrides)
+    env = study_env(cfg, records)
+    baselines = baseline_records(cfg, env, store, train=False)
+    result = analyse(cfg, records, baselines, pending, overrides, env)
     figures = plot_figures(result["policies"], result["curves"], result["stats"], cfg, out_dir)
     write_tables(result, cfg, out_dir)
     log.info(
@@ -1121,9 +1126,12 @@ def analyse(
     baselines: dict[str, list[dict[str, Any]]],
     pending: dict[str, str],
     overrides: str,
+    env_config: dict[str, Any],
 ) -> dict[str, Any]:
     """Statistics, convergence measures and the paper's claims, from store records alone."""
     policies = collect(cfg, records, baselines)
+    generated = torch.tensor(next(iter(baselines.values()))[0]["held_out"]["per_episode"]["generated_bits"])
+    bound = float(reward_upper_bound(typed_env(env_config), generated).mean())
     rng = np.random.default_rng(cfg.stats_seed)
     curves = learning_curves(policies, cfg, rng)
     stats = statistics(policies, cfg, rng)
@@ -1137,14 +1145,24 @@ def analyse(
         "claims": claims,
         "pending": pending,
         "overrides": overrides,
+        "reward_bound": bound,
     }
+
+
+def typed_env(env_config: dict[str, Any]):
+    from uavbls.envs.config import EnvConfig
+
+    typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EnvConfig), env_config))
+    assert isinstance(typed, EnvConfig)
+    return typed
 
 
 def store_report(cfg: Fig2Config, overrides: str) -> dict[str, Any]:
     """The analysis of a study from its store alone (no training, no baseline evaluated)."""
     records, pending = current_records(plan_runs(cfg), store_folder(cfg))
-    baselines = baseline_records(cfg, study_env(cfg, records), store_folder(cfg), train=False)
-    return analyse(cfg, records, baselines, pending, overrides)
+    env = study_env(cfg, records)
+    baselines = baseline_records(cfg, env, store_folder(cfg), train=False)
+    return analyse(cfg, records, baselines, pending, overrides, env)
 
 
 # ---------------------------------------------------------------------------- docs that cannot drift
