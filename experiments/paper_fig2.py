@@ -1167,9 +1167,35 @@ def store_report(cfg: Fig2Config, overrides: str) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- docs that cannot drift
 DOC_BLOCK = re.compile(
-    r"(<!-- generated: python -m experiments\.paper_fig2 (?P<overrides>[^>]*?) -->\n)(?P<body>.*?)(<!-- end generated -->)",
+    r"(<!-- generated(?: (?P<view>planner))?: python -m experiments\.paper_fig2 (?P<overrides>[^>]*?) -->\n)"
+    r"(?P<body>.*?)(<!-- end generated -->)",
     re.S,
 )
+
+
+def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
+    """Each learning policy's held-out scores as shares of the MPC planner's on the same episodes."""
+    stats, policies = result["stats"], result["policies"]
+    if PLANNER not in stats["means"]:
+        return ["The study's baselines have no planner.", ""]
+    mine = {k: stats["means"][PLANNER][k]["estimate"] for k in METRICS}
+    lines = [
+        f"`{result['overrides']}`: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}); the MPC planner "
+        f"scores {mine[OBJECTIVE]:+.1f} ({mine['data_bits'] * 1e-6:.0f} Mbit, fairness {mine['fairness']:.2f}, "
+        f"{100 * mine[COLLECTED_SHARE]:.0f} % collected) at 20 480 simulated slots per decision; a learner acts "
+        "with one forward pass.",
+        "",
+        "| learner | runs in the store | reward | of planner | data, of planner's | fairness, of planner's | collected |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for p in (p for p in policies if p.kind == "learning"):
+        m = {k: stats["means"][p.id][k]["estimate"] for k in METRICS}
+        lines.append(
+            f"| {p.label} | {len(p.runs)} | {m[OBJECTIVE]:+.1f} | {100 * m[OBJECTIVE] / mine[OBJECTIVE]:.0f} % | "
+            f"{100 * m['data_bits'] / mine['data_bits']:.0f} % | {100 * m['fairness'] / mine['fairness']:.0f} % | "
+            f"{100 * m[COLLECTED_SHARE]:.0f} % |"
+        )
+    return [*lines, ""]
 
 
 def compose_fig2(overrides: list[str]) -> Fig2Config:
@@ -1186,14 +1212,16 @@ def render_docs(text: str) -> str:
         overrides = match["overrides"].split()
         cfg = compose_fig2(overrides)
         records, _ = current_records(plan_runs(cfg), store_folder(cfg))
-        if records:
+        if records and match["view"] == "planner":
+            body = "\n".join(planner_table(store_report(cfg, " ".join(overrides)), cfg))
+        elif records:
             body = "\n".join(study_tables(store_report(cfg, " ".join(overrides)), cfg))
         else:
             body = (
                 f"None of this study's {len(cfg.algorithms) * len(cfg.seeds)} runs is in the store yet "
                 f"(`{cfg.store_dir}`): `python -m experiments.paper_fig2 {' '.join(overrides)}` trains them.\n"
             )
-        return f"{match[1]}{body}\n{match[4]}"
+        return f"{match[1]}{body}\n{match[5]}"
 
     return DOC_BLOCK.sub(block, text)
 
