@@ -1182,8 +1182,8 @@ def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
     lines = [
         f"`{result['overrides']}`: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}); the MPC planner "
         f"scores {mine[OBJECTIVE]:+.1f} ({mine['data_bits'] * 1e-6:.0f} Mbit, fairness {mine['fairness']:.2f}, "
-        f"{100 * mine[COLLECTED_SHARE]:.0f} % collected) at 20 480 simulated slots per decision; a learner acts "
-        "with one forward pass.",
+        f"{100 * mine[COLLECTED_SHARE]:.0f} % collected) at its defaults (their compute per decision: "
+        "experiments/results/tune_mpc.json); a learner acts with one forward pass.",
         "",
         "| learner | runs in the store | reward | of planner | data, of planner's | fairness, of planner's | collected |",
         "|---|---|---|---|---|---|---|",
