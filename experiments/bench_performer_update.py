@@ -30,7 +30,6 @@ import math
 import os
 import resource
 import statistics
-import time
 import types
 from collections.abc import Callable
 from pathlib import Path
@@ -39,7 +38,7 @@ import torch
 from torch import Tensor, nn
 from torchrl.modules import MLP
 
-from uavbls.benchmarking import agent_with_filled_buffer, machine_info, write_json
+from uavbls.benchmarking import agent_with_filled_buffer, interleaved_ms, machine_info, write_json
 from uavbls.models.networks import PerformerTrunk, SplitInputMLP
 from uavbls.models.performer import MultiHeadAttention, _favor_attention_reference, redraw_favor_features
 
@@ -66,21 +65,6 @@ def use_reference_code(agent) -> None:
             module.__class__ = nn.Sequential  # head(torch.cat(backbone.parts(obs)))
         if isinstance(module, SplitInputMLP):
             module.__class__ = MLP
-
-
-def interleaved(variants: dict[str, Callable[[], object]], rounds: int, per_round: int) -> dict[str, list[float]]:
-    """Milliseconds per call of each variant in each round, the variants taking turns."""
-    for run in variants.values():
-        run()
-        run()
-    times: dict[str, list[float]] = {name: [] for name in variants}
-    for _ in range(rounds):
-        for name, run in variants.items():
-            start = time.perf_counter()
-            for _ in range(per_round):
-                run()
-            times[name].append(1e3 * (time.perf_counter() - start) / per_round)
-    return times
 
 
 def parts(agent) -> dict[str, Callable[[], object]]:
@@ -181,7 +165,9 @@ def main() -> None:
     }
     print("SAC-PP:", ", ".join(f"{k} {v}" for k, v in dims.items()))
 
-    whole = interleaved({name: agent.gradient_step for name, (_, agent) in agents.items()}, args.rounds, args.per_round)
+    whole = interleaved_ms(
+        {name: agent.gradient_step for name, (_, agent) in agents.items()}, args.rounds, args.per_round
+    )
     update_ms = {name: statistics.median(times) for name, times in whole.items()}
     update_min_ms = {name: min(times) for name, times in whole.items()}
     faults = {name: page_faults_per_update(agent) for name, (_, agent) in agents.items()}
@@ -201,7 +187,7 @@ def main() -> None:
 
     columns = ("sac_pp (reference code)", "sac_pp", "sac")
     variants = {f"{column}|{part}": run for column in columns for part, run in parts(agents[column][1]).items()}
-    part_times = interleaved(variants, args.rounds, args.per_round)
+    part_times = interleaved_ms(variants, args.rounds, args.per_round)
     rows: dict[str, dict[str, float]] = {}
     for key, times in part_times.items():
         column, part = key.split("|")

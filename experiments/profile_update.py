@@ -38,7 +38,7 @@ from pathlib import Path
 
 import torch
 
-from uavbls.benchmarking import agent_with_filled_buffer, cpu_model, write_json
+from uavbls.benchmarking import agent_with_filled_buffer, cpu_model, interleaved_ms, write_json
 
 
 def parse_args() -> argparse.Namespace:
@@ -153,16 +153,7 @@ def plain_torch_sac_update(
 
 def interleaved(variants: dict[str, Callable[[], object]], rounds: int, per_round: int) -> dict[str, float]:
     """Median milliseconds per call of each variant, the variants taking turns each round."""
-    for run in variants.values():
-        for _ in range(3):
-            run()
-    times: dict[str, list[float]] = {name: [] for name in variants}
-    for _ in range(rounds):
-        for name, run in variants.items():
-            start = time.perf_counter()
-            for _ in range(per_round):
-                run()
-            times[name].append(1e3 * (time.perf_counter() - start) / per_round)
+    times = interleaved_ms(variants, rounds, per_round, warmup=3)
     return {name: statistics.median(values) for name, values in times.items()}
 
 

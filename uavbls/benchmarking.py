@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import platform
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -93,3 +95,21 @@ def agent_with_filled_buffer(
         steps = max(8, -(-2 * getattr(config.algo, "batch_size", n_envs) // n_envs))
     agent.store(env.rollout(steps, break_when_any_done=False))
     return config, env, agent
+
+
+def interleaved_ms(
+    variants: dict[str, Callable[[], object]], rounds: int, per_round: int, *, warmup: int = 2
+) -> dict[str, list[float]]:
+    """Milliseconds per call of each variant in each of ``rounds`` rounds, the variants taking
+    turns, so that load on a shared machine falls on all of them alike (compare their ratios)."""
+    for run in variants.values():
+        for _ in range(warmup):
+            run()
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(rounds):
+        for name, run in variants.items():
+            start = time.perf_counter()
+            for _ in range(per_round):
+                run()
+            times[name].append(1e3 * (time.perf_counter() - start) / per_round)
+    return times
