@@ -71,6 +71,10 @@ def test_a_killed_run_resumes_to_the_result_of_an_uninterrupted_run(tmp_path):
     assert steps == sorted(set(steps)), "the metrics log has duplicated steps"
     assert records == reference_records, "the resumed metrics log differs from the uninterrupted run's"
     assert summary == reference_summary, "the resumed run does not end where the uninterrupted one does"
+    # The clock continues across the resume: the run's seconds count both processes.
+    elapsed = [r["time/elapsed_s"] for r in read_metrics(killed) if "time/elapsed_s" in r]
+    trained = [r["time/train_s"] for r in read_metrics(killed) if "time/train_s" in r]
+    assert elapsed == sorted(elapsed) and trained == sorted(trained), "time/ metrics restarted at the resume"
 
 
 @pytest.mark.slow

@@ -210,6 +210,7 @@ class Training:
         self.eval_rewards: list[float] = []  # every evaluation's episode reward: the plateau criterion's curve
         self.stopped = "total_frames"  # what ended training: total_frames | max_wall_s | plateau
         self.last_episode_reward = float("nan")
+        self.time_before_s = (0.0, 0.0)  # (elapsed, evaluation) seconds of the run before a resume
         self.total_frames = self.planned_frames()
 
     def planned_frames(self) -> int:
@@ -256,7 +257,13 @@ class Training:
                 f"{self.run_dir / 'metrics.jsonl'}: dropped a partial last line (the run died while writing it)",
                 file=sys.stderr,
             )
-        self.eval_rewards = [r["eval/episode_reward"] for r in read_metrics(self.run_dir) if "eval/episode_reward" in r]
+        records = read_metrics(self.run_dir)
+        self.eval_rewards = [r["eval/episode_reward"] for r in records if "eval/episode_reward" in r]
+        # The clock continues where the checkpoint left it (time/ metrics and max_wall_s count the
+        # whole run, not this process only).
+        timed = [r for r in records if "time/elapsed_s" in r and "time/train_s" in r]
+        if timed:
+            self.time_before_s = (timed[-1]["time/elapsed_s"], timed[-1]["time/elapsed_s"] - timed[-1]["time/train_s"])
         print(f"Resuming {self.run_dir} at frame {self.agent.frames} (update {self.agent.updates})")
         return state
 
@@ -295,7 +302,9 @@ class Training:
             name=config.run_name or f"{algo_name}-s{config.seed}",
             run_id=self.logger_run_id,
         )
-        self.start, self.start_frames, self.eval_s = time.perf_counter(), agent.frames, 0.0
+        elapsed_before, eval_before = self.time_before_s
+        self.process_start = time.perf_counter()
+        self.start, self.start_frames, self.eval_s = self.process_start - elapsed_before, agent.frames, eval_before
         try:
             with StopSignals() as signals:
                 self.loop(signals)
@@ -336,7 +345,7 @@ class Training:
                     self.last_episode_reward = batch["next", "episode_reward"][done].mean().item()
                     metrics["train/episode_reward"] = self.last_episode_reward
                 elapsed = time.perf_counter() - self.start
-                metrics["time/fps"] = (agent.frames - self.start_frames) / elapsed
+                metrics["time/fps"] = (agent.frames - self.start_frames) / (time.perf_counter() - self.process_start)
                 metrics["time/elapsed_s"] = elapsed
                 metrics["time/train_s"] = elapsed - self.eval_s
                 metrics["train/updates"] = agent.updates
