@@ -1157,9 +1157,12 @@ def typed_env(env_config: dict[str, Any]):
     return typed
 
 
-def store_report(cfg: Fig2Config, overrides: str) -> dict[str, Any]:
-    """The analysis of a study from its store alone (no training, no baseline evaluated)."""
+def store_report(cfg: Fig2Config, overrides: str) -> dict[str, Any] | None:
+    """The analysis of a study from its store alone (no training, no baseline evaluated); None
+    while the store holds no current record of its runs."""
     records, pending = current_records(plan_runs(cfg), store_folder(cfg))
+    if not records:
+        return None
     env = study_env(cfg, records)
     baselines = baseline_records(cfg, env, store_folder(cfg), train=False)
     return analyse(cfg, records, baselines, pending, overrides, env)
@@ -1211,11 +1214,9 @@ def render_docs(text: str) -> str:
     def block(match: re.Match) -> str:
         overrides = match["overrides"].split()
         cfg = compose_fig2(overrides)
-        records, _ = current_records(plan_runs(cfg), store_folder(cfg))
-        if records and match["view"] == "planner":
-            body = "\n".join(planner_table(store_report(cfg, " ".join(overrides)), cfg))
-        elif records:
-            body = "\n".join(study_tables(store_report(cfg, " ".join(overrides)), cfg))
+        result = store_report(cfg, " ".join(overrides))
+        if result is not None:
+            body = "\n".join((planner_table if match["view"] == "planner" else study_tables)(result, cfg))
         else:
             body = (
                 f"None of this study's {len(cfg.algorithms) * len(cfg.seeds)} runs is in the store yet "
