@@ -44,10 +44,11 @@ def test_db_conversions_floats_and_tensors() -> None:
 
 def test_wavelength_and_distance() -> None:
     assert physics.wavelength_m(915e6) == pytest.approx(0.327642, abs=1e-6)
-    uav = torch.tensor([[0.0, 0.0, 50.0], [10.0, 0.0, 50.0]], dtype=F64)  # (B=2, 3), one UAV per row
-    sensors = torch.tensor([[[0.0, 0.0, 0.0], [30.0, 40.0, 0.0]], [[130.0, 0.0, 0.0], [10.0, 0.0, 50.0]]], dtype=F64)
+    uav = torch.tensor([[0.0, 0.0], [10.0, 0.0]], dtype=F64)  # (B=2, 2), one UAV per row, 50 m up
+    sensors = torch.tensor([[[0.0, 0.0], [30.0, 40.0]], [[130.0, 0.0], [10.0, 0.0]]], dtype=F64)
     torch.testing.assert_close(
-        physics.distance_m(uav, sensors), torch.tensor([[50.0, math.sqrt(50.0**2 + 50.0**2)], [130.0, 0.0]], dtype=F64)
+        physics.distance_m(uav, sensors, 50.0),
+        torch.tensor([[50.0, math.sqrt(50.0**2 + 50.0**2)], [math.hypot(120.0, 50.0), 50.0]], dtype=F64),
     )
 
 

@@ -34,6 +34,7 @@ from torch import Tensor
 from uavbls import physics
 from uavbls.envs import unwrap
 from uavbls.envs.config import EnvConfig, UavConfig
+from uavbls.envs.uav_bls import action_from_tx_power
 
 # Received power aimed for at the farthest served sensor, relative to its sensitivity P_min: a
 # hair above 1 so that float32 rounding in the env never drops it below the rectifier's threshold.
@@ -112,8 +113,8 @@ class BaselinePolicy(TensorDictModuleBase):
         return action, new_xy
 
     def power_action(self, power_W: Tensor) -> Tensor:
-        """Transmit power [W] → action in [-1, 1] (the inverse of the rescaling in ``UavBlsEnv._step``)."""
-        return (2.0 * (power_W - self.power_min_W) / (self.power_max_W - self.power_min_W) - 1.0).clamp(-1.0, 1.0)
+        """Transmit power [W] → action in [-1, 1] (``uavbls.envs.uav_bls.action_from_tx_power``)."""
+        return action_from_tx_power(power_W, self.power_min_W, self.power_max_W)
 
     def cover_power_W(self, uav_xy_m: Tensor, sensor_xy_m: Tensor, served: Tensor) -> Tensor:
         """Smallest P_w for which every ``served`` sensor within D_max of ``uav_xy_m`` still receives

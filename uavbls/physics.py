@@ -41,9 +41,11 @@ def wavelength_m(carrier_Hz: float) -> float:
     return SPEED_OF_LIGHT_M_S / carrier_Hz
 
 
-def distance_m(uav_xyz_m: Tensor, sensor_xyz_m: Tensor) -> Tensor:
-    """UAV–sensor distance d_i (section II-A) [m]; (..., 3) and (..., N, 3) → (..., N)."""
-    return torch.linalg.vector_norm(sensor_xyz_m - uav_xyz_m.unsqueeze(-2), dim=-1)
+def distance_m(uav_xy_m: Tensor, sensor_xy_m: Tensor, altitude_m: float) -> Tensor:
+    """UAV–sensor distance d_i = ‖c^U − c_i^SN‖ (section II-A) of a UAV at ``altitude_m`` over sensors
+    on the ground: sqrt(h_i² + z²) from the horizontal offset h_i [m]; (..., 2) and (..., N, 2) → (..., N)."""
+    offset_m = sensor_xy_m - uav_xy_m.unsqueeze(-2)
+    return torch.sqrt((offset_m * offset_m).sum(dim=-1) + altitude_m**2)
 
 
 def friis_received_power_W(

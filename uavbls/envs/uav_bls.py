@@ -115,6 +115,16 @@ class SimulatorState:
         return SimulatorState(self.rows, rng.clone(), self.noise_group)
 
 
+def tx_power_from_action(action: torch.Tensor, power_min_W: float, power_max_W: float) -> torch.Tensor:
+    """The env's power action in [-1, 1] → transmit power P_w^U in [P_min^U, P_max^U] [W]."""
+    return power_min_W + (action + 1.0) * 0.5 * (power_max_W - power_min_W)
+
+
+def action_from_tx_power(power_W: torch.Tensor, power_min_W: float, power_max_W: float) -> torch.Tensor:
+    """Transmit power [W] → the env's power action, clipped to [-1, 1]: the inverse of :func:`tx_power_from_action`."""
+    return (2.0 * (power_W - power_min_W) / (power_max_W - power_min_W) - 1.0).clamp(-1.0, 1.0)
+
+
 def unwrap(env: EnvBase) -> UavBlsEnv:
     """The simulator under any TorchRL transforms (``TransformedEnv.base_env``), or ``env`` itself."""
     base = getattr(env, "base_env", env)
@@ -127,7 +137,8 @@ class UavBlsEnv(EnvBase):
     """A UAV charging and collecting from ``n_sensors`` batteryless sensors, ``batch_size=[B]``.
 
     Action in [-1, 1]³: (a^x, a^y) scaled to ±(x_max, y_max) metres and the transmit power scaled
-    to [P_min^U, P_max^U]. Actions outside [-1, 1] are clipped; non-finite actions raise.
+    to [P_min^U, P_max^U] (:func:`tx_power_from_action`). Actions outside [-1, 1] are clipped;
+    non-finite actions raise.
     """
 
     batch_locked = True
@@ -292,9 +303,8 @@ class UavBlsEnv(EnvBase):
         """One slot, phase by phase; a variant of the model changes one phase."""
         action = self._checked_action(tensordict.get("action"))
         new_xy, speed_m_s, out_of_area = self._move(action)
-        tx_power_W = self.config.uav.tx_power_min_W + (action[..., 2] + 1.0) * 0.5 * (
-            self.config.uav.tx_power_max_W - self.config.uav.tx_power_min_W
-        )
+        uav = self.config.uav
+        tx_power_W = tx_power_from_action(action[..., 2], uav.tx_power_min_W, uav.tx_power_max_W)
         dist_m, in_range, harvested_W = self._charge(new_xy, tx_power_W)
         generated = self._arrivals()
         rate_bps, collected = self._uplink(dist_m, in_range, harvested_W)
@@ -351,8 +361,7 @@ class UavBlsEnv(EnvBase):
         """WPT to the sensors within D_max (eqs. 1–2). Returns the slant distances [m], the in-range
         mask and the harvested power [W]; accumulates the harvested energy."""
         cfg = self.config
-        offset_m = self.sensor_xy_m - uav_xy_m.unsqueeze(-2)
-        dist_m = torch.sqrt((offset_m * offset_m).sum(dim=-1) + cfg.area.altitude_m**2)
+        dist_m = physics.distance_m(uav_xy_m, self.sensor_xy_m, cfg.area.altitude_m)
         in_range = dist_m <= self.coverage_m
         received_W = physics.friis_received_power_W(
             tx_power_W.unsqueeze(-1),
