@@ -3,7 +3,7 @@
 # (4 slots per env), batches of 1024 sampled 8 times per collected batch (each transition is
 # sampled ≈ 8 times, as FastSAC and Parallel Q-Learning do), 3-step returns, a 10-batch random
 # warm-up. Measured on the 2-core CPU: +159 on the held-out episodes after 300 s and still rising, against +15
-# for the per-frame regime in the same 300 s (experiments/results/curves_sac_pp_*.json).
+# for the per-frame regime in the same 300 s (experiments/results/curves_sac_pp_parallel.json, curves_sac_pp_per_frame.json).
 train:
   n_envs: 256
   total_frames: 409_600  # about 5 minutes on 2 CPU cores (the Performer actor costs 3× SAC's update)
