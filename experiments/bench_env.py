@@ -7,7 +7,9 @@ times the Gymnasium view (:class:`uavbls.envs.gym.UavBlsGymEnv`, B = 1, CPU) ste
 Python loop with ``action_space.sample()`` actions and resets at the end of each episode: the
 loop a Stable-Baselines3 user gets. Each figure in the table is the best of ``--repeats`` timed
 runs after a warm-up (timeit's convention: on a shared machine the fastest run is the one least
-disturbed by other processes); the JSON keeps the medians too. Episodes are not reset in the batched timings (a step past the horizon costs the same).
+disturbed by other processes), ``step`` and ``_step`` taking turns (``uavbls.benchmarking.interleaved_ms``);
+the JSON keeps the medians too. Episodes are not reset in the batched timings (a step past the
+horizon costs the same); the batched rows are ``uavbls.benchmarking.bench_batched``.
 
 Usage (from the repository root)::
 
@@ -20,15 +22,13 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium
 import torch
 
-from uavbls.benchmarking import machine_info, write_json
-from uavbls.envs import EnvConfig, UavBlsEnv
+from uavbls.benchmarking import bench_batched, interleaved_ms, machine_info, write_json
+from uavbls.envs import EnvConfig
 from uavbls.envs.gym import UavBlsGymEnv
 
 
@@ -53,68 +53,23 @@ def parse_args() -> argparse.Namespace:
     return args
 
 
-def timed(run: Callable[[int], None], steps: int, warmup: int, repeats: int, device: str) -> tuple[float, float]:
-    """Median and best seconds of ``run(steps)`` over ``repeats``, after ``run(warmup)``."""
-
-    def sync() -> None:
-        if device == "cuda":
-            torch.cuda.synchronize()
-
-    run(warmup)
-    sync()
-    seconds = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run(steps)
-        sync()
-        seconds.append(time.perf_counter() - start)
-    return statistics.median(seconds), min(seconds)
-
-
-def bench_batched(batch: int, args: argparse.Namespace) -> dict[str, float]:
-    env = UavBlsEnv(EnvConfig(), batch_size=batch, device=args.device, seed=0)
-    td = env.reset()
-    td["action"] = env.action_spec.rand()
-
-    def public(n: int) -> None:
-        for _ in range(n):
-            env.step(td)
-
-    def raw(n: int) -> None:
-        for _ in range(n):
-            env._step(td)
-
-    t_step, best_step = timed(public, args.steps, args.warmup, args.repeats, args.device)
-    t_raw, best_raw = timed(raw, args.steps, args.warmup, args.repeats, args.device)
-    return {
-        "batch_size": batch,
-        "steps": args.steps,
-        "step_per_s": batch * args.steps / t_step,
-        "raw_step_per_s": batch * args.steps / t_raw,
-        "best_step_per_s": batch * args.steps / best_step,
-        "best_raw_step_per_s": batch * args.steps / best_raw,
-        "step_ms": 1e3 * t_step / args.steps,
-        "raw_step_ms": 1e3 * t_raw / args.steps,
-    }
-
-
 def bench_gym(args: argparse.Namespace) -> dict[str, float]:
     env = UavBlsGymEnv(EnvConfig())
     env.reset(seed=0)
     env.action_space.seed(0)
 
-    def loop(n: int) -> None:
-        for _ in range(n):
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            if terminated or truncated:
-                env.reset()
+    def one_step() -> None:
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
 
-    seconds, best = timed(loop, args.gym_steps, args.warmup, args.repeats, "cpu")
+    times = interleaved_ms({"gym": one_step}, args.repeats, args.gym_steps, warmup=args.warmup)["gym"]
+    step_ms = statistics.median(times)
     return {
         "steps": args.gym_steps,
-        "step_per_s": args.gym_steps / seconds,
-        "best_step_per_s": args.gym_steps / best,
-        "step_ms": 1e3 * seconds / args.gym_steps,
+        "step_per_s": 1e3 / step_ms,
+        "best_step_per_s": 1e3 / min(times),
+        "step_ms": step_ms,
     }
 
 

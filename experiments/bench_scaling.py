@@ -1,8 +1,9 @@
 """How the env step and the training update grow with the number of sensors N and the batch size B.
 
 (1) Env step: the raw batched ``UavBlsEnv._step`` and TorchRL's public ``step()`` for every
-    N × B on the grid, one fixed random action tensordict, best of ``--repeats`` (timeit's
-    convention on a shared machine). If the step is linear in N·B, its time per sensor-env,
+    N × B on the grid, one fixed random action tensordict, best of ``--repeats`` rounds of
+    ``--steps`` steps after as many untimed ones, the two taking turns
+    (``uavbls.benchmarking.interleaved_ms``; timeit's convention on a shared machine). If the step is linear in N·B, its time per sensor-env,
     ``seconds / (N·B)``, is flat once N·B is large enough to hide the fixed per-call overhead;
     the script fits ``t = c₀ + c₁·N·B`` by least squares and prints c₀, c₁ and R².
 (2) Training update: one SAC-PP update (the real ``make_agent``: Performer actor, prioritized
@@ -30,14 +31,14 @@ import os
 import platform
 import statistics
 import sys
-import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import torch
 import torchrl
 
-from uavbls.benchmarking import agent_with_filled_buffer, compose_config, cpu_model, write_json
+from uavbls.benchmarking import agent_with_filled_buffer, compose_config, cpu_model, interleaved_ms, write_json
 from uavbls.envs import UavBlsEnv
 
 # The SAC-PP update's models against N: the temporal Performer (flat MLP critic), the sensor-token
@@ -73,16 +74,6 @@ def parse_args() -> argparse.Namespace:
     return args
 
 
-def best_and_median(run, repeats: int) -> tuple[float, float]:
-    run()  # warm-up
-    seconds = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        seconds.append(time.perf_counter() - start)
-    return min(seconds), statistics.median(seconds)
-
-
 def fit_line(x: list[float], y: list[float]) -> dict[str, float]:
     """Least squares y = c0 + c1·x, with R²."""
     n = len(x)
@@ -103,23 +94,18 @@ def bench_env(args: argparse.Namespace) -> list[dict[str, Any]]:
             env = UavBlsEnv(env_config, batch_size=batch, device="cpu", seed=0)
             td = env.reset()
             td["action"] = env.action_spec.rand()
-
-            def raw(env=env, td=td) -> None:
-                for _ in range(args.steps):
-                    env._step(td)
-
-            def public(env=env, td=td) -> None:
-                for _ in range(args.steps):
-                    env.step(td)
-
-            raw_best, raw_median = best_and_median(raw, args.repeats)
-            public_best, _ = best_and_median(public, args.repeats)
+            times = interleaved_ms(
+                {"raw": partial(env._step, td), "public": partial(env.step, td)},
+                args.repeats,
+                args.steps,
+                warmup=args.steps,
+            )
             row = {
                 "n_sensors": n_sensors,
                 "batch": batch,
-                "raw_step_s": raw_best / args.steps,
-                "raw_step_s_median": raw_median / args.steps,
-                "step_s": public_best / args.steps,
+                "raw_step_s": min(times["raw"]) / 1e3,
+                "raw_step_s_median": statistics.median(times["raw"]) / 1e3,
+                "step_s": min(times["public"]) / 1e3,
             }
             row["raw_ns_per_sensor_env"] = 1e9 * row["raw_step_s"] / (n_sensors * batch)
             row["env_steps_per_s"] = batch / row["step_s"]
@@ -134,18 +120,13 @@ def bench_env(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 def bench_update(overrides: list[str], args: argparse.Namespace) -> dict[str, Any]:
     _, env, agent = agent_with_filled_buffer(["algo=sac_pp", f"threads={args.threads}", CAPACITY, *overrides])
-
-    def run() -> None:
-        for _ in range(args.updates):
-            agent.gradient_step()
-
-    best, median = best_and_median(run, args.repeats)
+    times = interleaved_ms({"update": agent.gradient_step}, args.repeats, args.updates, warmup=args.updates)["update"]
     width = env.observation_spec["observation"].shape[-1]
     return {
         "overrides": overrides,
         "observation_width": width,
-        "update_s": median / args.updates,
-        "update_s_best": best / args.updates,
+        "update_s": statistics.median(times) / 1e3,
+        "update_s_best": min(times) / 1e3,
     }
 
 

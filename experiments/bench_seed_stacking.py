@@ -9,7 +9,8 @@ parameters (``torch.func.stack_module_state`` + ``vmap``). On one CPU thread a m
 per-call overhead. This measures it on the networks the parallel regime trains: a SAC critic
 (observation + action → 256 → 256 → 1, LayerNorm, as ``model.critic_norm=layer``) and the MLP
 actor, batch 1024, forward + backward + one Adam step, for S seeds run one after another against
-S seeds stacked in one ``vmap`` call. Prints a table and writes JSON.
+S seeds stacked in one ``vmap`` call, the two taking turns in ``--rounds`` rounds of 8 calls
+(median over rounds, ``uavbls.benchmarking.interleaved_ms``). Prints a table and writes JSON.
 """
 
 from __future__ import annotations
@@ -17,14 +18,13 @@ from __future__ import annotations
 import argparse
 import copy
 import statistics
-import time
 from pathlib import Path
 
 import torch
 from torch import nn
 from torch.func import functional_call, stack_module_state
 
-from uavbls.benchmarking import machine_info, write_json
+from uavbls.benchmarking import interleaved_ms, machine_info, write_json
 
 OBS_DIM, ACT_DIM, HIDDEN, BATCH = 412, 3, 256, 1024  # the rich observation of 20 sensors (4 frames)
 
@@ -34,18 +34,6 @@ def mlp(inputs: int, outputs: int, layer_norm: bool) -> nn.Sequential:
     for width_in, width_out in ((inputs, HIDDEN), (HIDDEN, HIDDEN)):
         layers += [nn.Linear(width_in, width_out), *([nn.LayerNorm(width_out)] if layer_norm else []), nn.ReLU()]
     return nn.Sequential(*layers, nn.Linear(HIDDEN, outputs))
-
-
-def timed(call, rounds: int, per_round: int) -> float:
-    """Median over rounds of the mean milliseconds per call."""
-    call()
-    samples = []
-    for _ in range(rounds):
-        start = time.perf_counter()
-        for _ in range(per_round):
-            call()
-        samples.append((time.perf_counter() - start) / per_round * 1e3)
-    return statistics.median(samples)
 
 
 def measure(name: str, inputs: int, outputs: int, layer_norm: bool, seeds: int, rounds: int) -> dict:
@@ -74,9 +62,8 @@ def measure(name: str, inputs: int, outputs: int, layer_norm: bool, seeds: int, 
         out.square().mean(dim=(1, 2)).sum().backward()  # each seed's own loss; the sum keeps them apart
         stacked_optimizer.step()
 
-    per_round = 8
-    sequential_ms = timed(one_after_another, rounds, per_round)
-    stacked_ms = timed(stacked, rounds, per_round)
+    times = interleaved_ms({"sequential": one_after_another, "stacked": stacked}, rounds, per_round=8, warmup=1)
+    sequential_ms, stacked_ms = statistics.median(times["sequential"]), statistics.median(times["stacked"])
     return {
         "network": name,
         "seeds": seeds,

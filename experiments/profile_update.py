@@ -68,8 +68,7 @@ def build_agent(extra: list[str]):
 
 
 def one_update(agent) -> Callable[[], None]:
-    """One update as ``agent.learn`` runs it: sample, update, priorities, counters."""
-
+    """``agent.gradient_step``: kept only while experiments/bench_gpu.py imports it from here."""
     return agent.gradient_step
 
 
@@ -151,12 +150,6 @@ def plain_torch_sac_update(
     return run
 
 
-def interleaved(variants: dict[str, Callable[[], object]], rounds: int, per_round: int) -> dict[str, float]:
-    """Median milliseconds per call of each variant, the variants taking turns each round."""
-    times = interleaved_ms(variants, rounds, per_round, warmup=3)
-    return {name: statistics.median(values) for name, values in times.items()}
-
-
 def main() -> None:
     args = parse_args()
     agent, overrides = build_agent(BENCH_TRAIN_SAC)
@@ -192,20 +185,22 @@ def main() -> None:
     def forward_only() -> None:
         total_loss(sample.clone())
 
-    parts = interleaved(
+    times = interleaved_ms(
         {
             "buffer.sample()": agent.buffer.sample,
             "loss forward": forward_only,
             "loss forward + backward": forward_backward(total_loss),
             "3 Adam steps": step_all,
             "soft target update": agent.target_updater.step,
-            "whole update": one_update(agent),
-            "whole update, vmap off": one_update(no_vmap),
-            "whole update, per-tensor Adam": one_update(per_tensor),
+            "whole update": agent.gradient_step,
+            "whole update, vmap off": no_vmap.gradient_step,
+            "whole update, per-tensor Adam": per_tensor.gradient_step,
         },
         args.rounds,
         args.per_round,
+        warmup=3,
     )
+    parts = {name: statistics.median(ms) for name, ms in times.items()}
     print("eager update, 256×256, batch 256, 1 thread (median ms per call)")
     for name, ms in parts.items():
         print(f"  {name:28s} {ms:7.2f} ms")
@@ -236,14 +231,16 @@ def main() -> None:
         start = time.perf_counter()
         forward_backward(compiled_fn)()
         compiled[label] = (compiled_fn, time.perf_counter() - start)
-    versus = interleaved(
+    times = interleaved_ms(
         {
             "eager": forward_backward(total_loss),
             **{f"compiled, simdlen {label}": forward_backward(fn) for label, (fn, _) in compiled.items()},
         },
         args.rounds,
         args.per_round,
+        warmup=3,
     )
+    versus = {name: statistics.median(ms) for name, ms in times.items()}
     print("loss forward + backward (median ms per call)")
     for name, ms in versus.items():
         print(f"  {name:32s} {ms:7.2f} ms")
@@ -257,7 +254,8 @@ def main() -> None:
         # Each torch.compile wrapper compiles its own kernel: dynamo guards its cache on the backend.
         fn = torch.compile(lambda t: t <= 0, options={"cpp.simdlen": simdlen})
         mask_variants[f"compiled, simdlen {label}"] = lambda fn=fn: fn(x)
-    mask_us = {name: 1e3 * ms for name, ms in interleaved(mask_variants, args.rounds, 200).items()}
+    times = interleaved_ms(mask_variants, args.rounds, 200, warmup=3)
+    mask_us = {name: 1e3 * statistics.median(ms) for name, ms in times.items()}
     print("writing a 256×128 bool mask (median µs per call)")
     for name, us in mask_us.items():
         print(f"  {name:32s} {us:7.1f} µs")
@@ -266,7 +264,7 @@ def main() -> None:
     defaults: dict[str, Callable[[], None]] = {}
     for name, extra in (("sac", ["algo=sac"]), ("sac_pp", ["algo=sac_pp"])):
         for mode, compile_flag in (("eager", []), ("compiled", ["compile.enabled=true"])):
-            defaults[f"{name} {mode}"] = one_update(build_agent([*extra, *compile_flag])[0])
+            defaults[f"{name} {mode}"] = build_agent([*extra, *compile_flag])[0].gradient_step
     reference = build_agent(["algo=sac"])[0]
     obs_dim = reference.buffer.sample()["observation"].shape[-1]
     action_dim = reference.action_spec.shape[-1]
@@ -274,7 +272,8 @@ def main() -> None:
     for compiled_floor in (False, True):  # compiled with the settings our compiled agents just set
         label = f"plain PyTorch SAC ({hidden}×{hidden}), {'compiled' if compiled_floor else 'eager'}"
         defaults[label] = plain_torch_sac_update(obs_dim, action_dim, hidden, reference.algo.batch_size, compiled_floor)
-    default_sizes = interleaved(defaults, args.rounds, args.per_round // 2)
+    times = interleaved_ms(defaults, args.rounds, args.per_round // 2, warmup=3)
+    default_sizes = {name: statistics.median(ms) for name, ms in times.items()}
     print("whole update at the training defaults, 128×128, batch 256 (median ms per update)")
     for name, ms in default_sizes.items():
         print(f"  {name:32s} {ms:7.2f} ms")
@@ -284,9 +283,8 @@ def main() -> None:
         from torch.profiler import profile
 
         with profile() as prof:
-            run = one_update(agent)
             for _ in range(30):
-                run()
+                agent.gradient_step()
         table = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=20)
         print(table)
 

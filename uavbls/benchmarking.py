@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
+import statistics
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -98,18 +101,66 @@ def agent_with_filled_buffer(
 
 
 def interleaved_ms(
-    variants: dict[str, Callable[[], object]], rounds: int, per_round: int, *, warmup: int = 2
+    variants: dict[str, Callable[[], object]],
+    rounds: int,
+    per_round: int,
+    *,
+    warmup: int = 2,
+    device: str | torch.device | None = None,
 ) -> dict[str, list[float]]:
-    """Milliseconds per call of each variant in each of ``rounds`` rounds, the variants taking
-    turns, so that load on a shared machine falls on all of them alike (compare their ratios)."""
+    """Milliseconds per call of each variant in each of ``rounds`` rounds of ``per_round`` calls,
+    after ``warmup`` untimed calls of each, the variants taking turns, so that load on a shared
+    machine falls on all of them alike (compare their ratios). On a CUDA ``device`` it
+    synchronises after the warm-up and before every clock read, so that a round holds the kernels
+    its calls queued. The one timing loop of the benchmarks: take the median of a variant's
+    rounds, or the minimum (timeit's convention: the round least disturbed by other processes)."""
+    cuda = device is not None and torch.device(device).type == "cuda"
+
+    def sync() -> None:
+        if cuda:
+            torch.cuda.synchronize(device)
+
     for run in variants.values():
         for _ in range(warmup):
             run()
+    sync()
     times: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(rounds):
         for name, run in variants.items():
             start = time.perf_counter()
             for _ in range(per_round):
                 run()
+            sync()
             times[name].append(1e3 * (time.perf_counter() - start) / per_round)
     return times
+
+
+def bench_batched(batch: int, settings: argparse.Namespace) -> dict[str, float]:
+    """Steps per second of the batched env at batch size ``batch`` on ``settings.device``:
+    through TorchRL's public ``env.step`` (spec checks, the ``next`` nesting) and the raw
+    ``env._step``, both with one fixed random action tensordict, in ``settings.repeats`` rounds of
+    ``settings.steps`` steps after ``settings.warmup`` (the two taking turns); the best round and
+    the median. Episodes are not reset (a step past the horizon costs the same)."""
+    from uavbls.envs import EnvConfig, UavBlsEnv
+
+    env = UavBlsEnv(EnvConfig(), batch_size=batch, device=settings.device, seed=0)
+    td = env.reset()
+    td["action"] = env.action_spec.rand()
+    times = interleaved_ms(
+        {"step": partial(env.step, td), "raw": partial(env._step, td)},
+        settings.repeats,
+        settings.steps,
+        warmup=settings.warmup,
+        device=settings.device,
+    )
+    step_ms, raw_ms = statistics.median(times["step"]), statistics.median(times["raw"])
+    return {
+        "batch_size": batch,
+        "steps": settings.steps,
+        "step_per_s": 1e3 * batch / step_ms,
+        "raw_step_per_s": 1e3 * batch / raw_ms,
+        "best_step_per_s": 1e3 * batch / min(times["step"]),
+        "best_raw_step_per_s": 1e3 * batch / min(times["raw"]),
+        "step_ms": step_ms,
+        "raw_step_ms": raw_ms,
+    }
