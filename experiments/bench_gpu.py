@@ -12,7 +12,7 @@ when it ends, and a variant that fails records its error instead of stopping the
    compiled loss and its backward). Median milliseconds per update over ``--rounds`` rounds of
    ``--updates`` updates, with a synchronisation before each clock read; the first calls, which
    compile, are timed apart as ``warmup_s``.
-3. **Training loop.** ``agent.learn`` over the collector, as ``python -m uavbls.train`` runs it,
+3. **Training loop.** ``uavbls.train.Training``'s loop, as ``python -m uavbls.train`` runs it,
    for ``--train-frames`` frames after the random warm-up: frames and updates per second with
    8 envs (the default) and with many envs per collector step.
 
@@ -31,6 +31,7 @@ import argparse
 import os
 import statistics
 import sys
+import tempfile
 import time
 import traceback
 from collections.abc import Callable
@@ -41,8 +42,10 @@ import torch
 
 from experiments.bench_env import bench_batched
 from experiments.profile_update import one_update
-from uavbls.benchmarking import agent_with_filled_buffer, compose_config, machine_info, write_json
-from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
+from uavbls.benchmarking import agent_with_filled_buffer, machine_info, write_json
+from uavbls.hooks import Stopwatch
+from uavbls.study import compose_train_config
+from uavbls.train import Training
 
 VARIANTS: dict[str, list[str]] = {
     "eager": [],
@@ -112,14 +115,6 @@ def env_rows(args: argparse.Namespace) -> list[dict[str, Any]]:
     return rows
 
 
-def build(overrides: list[str], device: torch.device, n_envs: int):
-    config = compose_config([f"device={device.type}", "train.progress=false", *overrides])
-    seed_everything(0)
-    choices = resolve_choices(config)
-    env = make_env(config, choices, batch_size=n_envs, device=device, seed=0)
-    return config, env, make_agent(config, choices, env, device)
-
-
 def time_update(algo: str, batch: int, variant: str, args: argparse.Namespace, device: torch.device) -> dict[str, Any]:
     _, _, agent = agent_with_filled_buffer(
         [f"algo={algo}", f"algo.batch_size={batch}", *VARIANTS[variant]],
@@ -167,28 +162,34 @@ def update_rows(args: argparse.Namespace, device: torch.device) -> list[dict[str
 
 
 def time_training(n_envs: int, args: argparse.Namespace, device: torch.device) -> dict[str, Any]:
+    """The real training loop (``uavbls.train.Training``), timed by a ``Stopwatch`` hook from the
+    end of the random warm-up and the first learning batch (with any compilation) on."""
     warmup_frames = 2048
     frames_per_batch = max(64, n_envs)
+    total = warmup_frames + args.train_frames + 2 * frames_per_batch
     overrides = [
         "algo=sac_pp",
         f"train.n_envs={n_envs}",
         f"algo.frames_per_batch={frames_per_batch}",
         f"algo.init_random_frames={warmup_frames}",
-        f"train.total_frames={warmup_frames + args.train_frames + 2 * frames_per_batch}",
+        f"train.total_frames={total}",
     ]
-    config, env, agent = build(overrides, device, n_envs=n_envs)
-    collector = make_collector(config, env, agent, device)
-    batches = iter(collector)
-    while agent.frames < warmup_frames + frames_per_batch:  # the random warm-up and the first
-        agent.learn(next(batches))  # learning batch (with any compilation) stay out of the clock
-    synchronize(device)
-    start, updates_at_start, frames_at_start = time.perf_counter(), agent.updates, agent.frames
-    while agent.frames - frames_at_start < args.train_frames:
-        agent.learn(next(batches))
-    synchronize(device)
-    seconds = time.perf_counter() - start
-    collector.shutdown()
-    frames, updates = agent.frames - frames_at_start, agent.updates - updates_at_start
+    loop_settings = [
+        "regime=per_frame",
+        "logger=none",
+        f"device={device.type}",
+        "train.progress=false",
+        "train.plots=false",
+        "train.checkpoint_replay=false",
+        f"train.eval_every_frames={total}",
+        f"train.checkpoint_every_frames={total}",
+        "eval.episodes=2",
+    ]
+    stopwatch = Stopwatch(start_frames=warmup_frames + frames_per_batch, timed_frames=args.train_frames)
+    with tempfile.TemporaryDirectory() as run_dir:
+        Training(compose_train_config([*loop_settings, *overrides]), Path(run_dir), hooks=[stopwatch]).train()
+    span = stopwatch.span()
+    frames, updates, seconds = span["frames"], span["updates"], span["seconds"]
     return {
         "frames": frames,
         "updates": updates,

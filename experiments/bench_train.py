@@ -8,11 +8,11 @@ uniformly random warm-up steps. Measured:
     stamps the clock when the W-th env step is collected (before SB3's first update, which comes
     after step W + 1 since SB3 trains once ``num_timesteps > learning_starts``); the clock stops
     when ``learn`` returns. The timed span is U env steps and U updates (checked on ``_n_updates``).
-(b) ours, built in-process with the real factories (``hydra.compose`` of ``conf/``, then
-    ``uavbls.builders.make_env / make_agent / make_collector``) with ``train.n_envs=1``,
-    ``algo.frames_per_batch=1``, ``algo.utd_ratio=1``, looping ``agent.learn(batch)`` over the
-    collector. The clock starts after the learn call that reaches W frames (it runs the first
-    update, excluded), and stops after U more collector steps = U updates.
+(b) ours, the real training loop in-process (``hydra.compose`` of ``conf/``, then
+    ``uavbls.train.Training(...).train()``) with ``train.n_envs=1``, ``algo.frames_per_batch=1``,
+    ``algo.utd_ratio=1``. A ``uavbls.hooks.Stopwatch`` starts the clock after the batch that
+    reaches W frames (its learning runs the first update, excluded) and stops it after the last
+    batch: U more collector steps = U updates, with the loop's metrics, finite checks and log.
 (c) ours with ``train.n_envs=8``, ``algo.frames_per_batch=8``, ``algo.utd_ratio=0.125``: still one
     update per collector step, U updates, but 8 env steps per collector step (8U env steps).
 (d) the update alone on a pre-filled buffer: SB3 ``model.train(gradient_steps=U, batch_size=256)``
@@ -35,6 +35,7 @@ import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -56,8 +57,10 @@ except ImportError:  # an optional benchmark dependency
 
 
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
-from uavbls.benchmarking import compose_config, cpu_model, write_json
-from uavbls.builders import make_agent, make_collector, make_env, resolve_choices, seed_everything
+from uavbls.benchmarking import cpu_model, write_json
+from uavbls.hooks import Stopwatch
+from uavbls.study import compose_train_config
+from uavbls.train import Training
 
 HIDDEN = [256, 256]
 BATCH = 256
@@ -183,6 +186,7 @@ def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: arg
     W, U = args.warmup, args.updates
     total = W + frames_per_batch * U
     overrides = [
+        "regime=per_frame",  # these settings are per-frame batches
         "algo=sac",
         "replay=uniform",
         "logger=none",
@@ -197,6 +201,9 @@ def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: arg
         f"train.total_frames={total}",
         f"train.eval_every_frames={total}",
         f"train.checkpoint_every_frames={total}",
+        "train.checkpoint_replay=false",
+        "train.plots=false",
+        "eval.episodes=2",
         "train.progress=false",
         f"algo.frames_per_batch={frames_per_batch}",
         f"algo.utd_ratio={utd_ratio}",
@@ -205,39 +212,27 @@ def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: arg
         f"replay.capacity={total + 10}",
         *extra,
     ]
-    return compose_config(overrides), overrides
+    return compose_train_config(overrides), overrides
 
 
 def bench_ours(n_envs: int, args: argparse.Namespace, extra: list[str]) -> tuple[dict[str, Any], Any]:
+    """Our real training loop (``uavbls.train.Training``) timed by a ``Stopwatch`` hook."""
     W, U = args.warmup, args.updates
-    config, overrides = compose_ours(n_envs, n_envs, 1.0 / n_envs, args, extra)
-    torch.set_num_threads(1)
-    seed_everything(config.seed)
-    device = torch.device("cpu")
-    choices = resolve_choices(config)
-    env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=config.seed)
-    agent = make_agent(config, choices, env, device)
-    collector = make_collector(config, env, agent, device)
-    start = None
-    updates_at_start = 0
-    for batch in collector:
-        agent.learn(batch)
-        if start is None and agent.frames >= W:
-            start, updates_at_start = time.perf_counter(), agent.updates
-    end = time.perf_counter()
-    collector.shutdown()
-    assert start is not None
-    updates = agent.updates - updates_at_start
-    env_steps = agent.frames - W
-    assert updates == U, f"ours ran {updates} timed updates, expected {U}"
+    cfg, overrides = compose_ours(n_envs, n_envs, 1.0 / n_envs, args, extra)
+    stopwatch = Stopwatch(start_frames=W)
+    with tempfile.TemporaryDirectory() as run_dir:
+        training = Training(cfg, Path(run_dir), hooks=[stopwatch])
+        training.train()
+    span = stopwatch.span()
+    assert span["updates"] == U, f"ours ran {span['updates']} timed updates, expected {U}"
     out = {
-        "seconds": end - start,
-        "updates": updates,
-        "env_steps": env_steps,
+        "seconds": span["seconds"],
+        "updates": span["updates"],
+        "env_steps": span["frames"],
         "threads": torch.get_num_threads(),
         "overrides": overrides,
     }
-    return out, agent
+    return out, training.agent
 
 
 def ours_updates(agent: Any) -> Callable[[int], None]:

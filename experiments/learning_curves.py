@@ -28,6 +28,7 @@ from typing import Any
 from hydra import compose, initialize_config_dir
 
 from uavbls.benchmarking import CONF_DIR, machine_info, write_json
+from uavbls.hooks import TrainingHook
 from uavbls.schemas import register_configs
 from uavbls.train import Training
 
@@ -42,13 +43,13 @@ def compose_run(overrides: list[str]):
         )
 
 
-class Curve:
-    """A Training callback: the evaluation metrics against training wall seconds."""
+class Curve(TrainingHook):
+    """A training hook: the evaluation metrics against training wall seconds."""
 
     def __init__(self) -> None:
         self.points: list[dict[str, float]] = []
 
-    def __call__(self, training: Training, metrics: dict[str, float]) -> None:
+    def on_metrics(self, training: Training, metrics: dict[str, float]) -> None:
         if OBJECTIVE in metrics:
             self.points.append(
                 {
@@ -70,7 +71,7 @@ def run_trial(name: str, overrides: list[str], seed: int, budget_s: float) -> di
     cfg = compose_run([*overrides, f"seed={seed}", f"train.max_wall_s={budget_s}"])
     curve = Curve()
     with tempfile.TemporaryDirectory() as run_dir:
-        training = Training(cfg, Path(run_dir), callbacks=[curve])
+        training = Training(cfg, Path(run_dir), hooks=[curve])
         start = time.perf_counter()
         result = training.run()
         total_s = time.perf_counter() - start

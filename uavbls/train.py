@@ -24,9 +24,9 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from tqdm import tqdm
 
-from uavbls.algos import OffPolicyAlgorithm
 from uavbls.builders import (
     Choices,
     check_memory,
@@ -50,6 +50,7 @@ from uavbls.checkpoint import (
 )
 from uavbls.config import to_config
 from uavbls.envs import unwrap
+from uavbls.hooks import TrainingHook
 from uavbls.loggers import RunLogger, read_metrics, truncate_metrics
 from uavbls.plots import plot_training_curve, plot_trajectory
 from uavbls.schemas import register_configs
@@ -165,11 +166,12 @@ class StopSignals:
 
 
 class Training:
-    """One training run in its folder: build, restore, loop, report.
+    """One training run in its folder: every object is built here; :meth:`train` runs the loop,
+    :meth:`report` the final evaluation, :meth:`run` both.
 
-    ``callbacks`` are called as ``callback(training, metrics)`` after each batch's metrics are
-    complete and before they are logged, so benchmarks and users can watch or extend a run
-    without copying the loop.
+    The loop's phases, per collected batch: :meth:`learn`, :meth:`evaluate_if_due`,
+    :meth:`log`, :meth:`checkpoint_if_due`. ``hooks`` (``uavbls.hooks.TrainingHook``) are called
+    after each, so benchmarks and users watch or extend a run without copying the loop.
     """
 
     def __init__(
@@ -179,14 +181,14 @@ class Training:
         *,
         resume: bool = False,
         overrides: list[str] | None = None,
-        callbacks: list | None = None,
+        hooks: list[TrainingHook] | None = None,
     ):
         # ---- config: typed and validated before anything is built
         self.config = config = to_config(cfg)
         self.choices = choices = resolve_choices(config)
         self.device = device = resolve_device(config.device)
         self.run_dir, self.resume, self.overrides = run_dir, resume, list(overrides or [])
-        self.callbacks = list(callbacks or [])
+        self.hooks = list(hooks or [])
         if config.threads is not None:
             torch.set_num_threads(config.threads)
         prepare_run_dir(run_dir, resume=resume, overwrite=config.overwrite)
@@ -202,9 +204,7 @@ class Training:
         self.agent = make_agent(config, choices, self.env, device)
         self.checkpoint_dir = run_dir / "checkpoints"
         agent = self.agent
-        self.replay_buffer = (
-            agent.buffer if isinstance(agent, OffPolicyAlgorithm) and config.train.checkpoint_replay else None
-        )
+        self.replay_buffer = agent.buffer if agent.uses_replay and config.train.checkpoint_replay else None
         self.best_objective, self.logger_run_id = -float("inf"), None
         self.last_eval: dict[str, float] = {}
         self.eval_rewards: list[float] = []  # every evaluation's episode reward: the plateau criterion's curve
@@ -212,6 +212,28 @@ class Training:
         self.last_episode_reward = float("nan")
         self.time_before_s = (0.0, 0.0)  # (elapsed, evaluation) seconds of the run before a resume
         self.total_frames = self.planned_frames()
+
+        # ---- a resumed run's state, then the collector (it runs the policy once to learn its
+        # outputs, which draws from the env's generator: the saved stream is restored after it)
+        state = self.restore() if resume else None
+        self.collector = make_collector(config, self.env, agent, device, total_frames=self.total_frames)
+        if state is not None:
+            restore_rng_state(state["rng"], unwrap(self.env).generator)
+        else:
+            (run_dir / "config.yaml").write_text(self.config_yaml)
+            OmegaConf.save(OmegaConf.create(self.overrides), run_dir / "overrides.yaml")  # what was typed
+
+        # ---- logger
+        algo_name = config.algo.name
+        self.logger = RunLogger(
+            config.logger,
+            run_dir,
+            config=OmegaConf.to_container(self.saved_cfg),  # type: ignore[arg-type]
+            group=config.logger.group or f"{algo_name}-n{config.env.n_sensors}",
+            name=config.run_name or f"{algo_name}-s{config.seed}",
+            run_id=self.logger_run_id,
+        )
+        self.eval_s = self.time_before_s[1]  # seconds spent evaluating, kept out of the training clock
 
     def planned_frames(self) -> int:
         """``train.total_frames`` rounded up to whole collected batches, said when it differs."""
@@ -242,7 +264,6 @@ class Training:
                 f"{path} does not fit the networks of {self.run_dir / 'config.yaml'}: {first_line(error)}"
             ) from None
         if self.replay_buffer is not None:
-            assert isinstance(self.agent, OffPolicyAlgorithm)
             load_replay(self.replay_buffer, state["folder"] / "replay", stored=self.agent.stored)
         self.best_objective, self.logger_run_id = state["best_objective"], state["logger_run_id"]
         self.stopped = state.get("stopped", "total_frames")
@@ -282,32 +303,38 @@ class Training:
             },
             replay_buffer=self.replay_buffer if with_replay else None,
         )
+        self.call("on_checkpoint", name)
 
     # ------------------------------------------------------------------ the run
+    def call(self, phase: str, *args: Any) -> None:
+        for hook in self.hooks:
+            getattr(hook, phase)(self, *args)
+
     def run(self) -> dict[str, Any]:
-        config, agent = self.config, self.agent
-        state = self.restore() if self.resume else None
-        self.collector = make_collector(config, self.env, agent, self.device, total_frames=self.total_frames)
-        if state is not None:  # after building the collector, which runs the policy once to learn its outputs
-            restore_rng_state(state["rng"], unwrap(self.env).generator)
-        else:
-            (self.run_dir / "config.yaml").write_text(self.config_yaml)
-            OmegaConf.save(OmegaConf.create(self.overrides), self.run_dir / "overrides.yaml")  # what was typed
-        algo_name = config.algo.name
-        self.logger = RunLogger(
-            config.logger,
-            self.run_dir,
-            config=OmegaConf.to_container(self.saved_cfg),  # type: ignore[arg-type]
-            group=config.logger.group or f"{algo_name}-n{config.env.n_sensors}",
-            name=config.run_name or f"{algo_name}-s{config.seed}",
-            run_id=self.logger_run_id,
-        )
-        elapsed_before, eval_before = self.time_before_s
+        """Train, then evaluate and report; returns the final evaluation summary."""
+        self.train()
+        return self.report()
+
+    def train(self) -> None:
+        """The loop: collect → learn → evaluate (when due) → log → checkpoint (when due), until
+        the frame budget, the wall budget or a plateau ends it; then the last checkpoint."""
+        elapsed_before, _ = self.time_before_s
         self.process_start = time.perf_counter()
-        self.start, self.start_frames, self.eval_s = self.process_start - elapsed_before, agent.frames, eval_before
+        self.start, self.start_frames = self.process_start - elapsed_before, self.agent.frames
+        train_cfg, frames = self.config.train, self.agent.frames
+        self.next_eval = (frames // train_cfg.eval_every_frames + 1) * train_cfg.eval_every_frames
+        self.next_checkpoint = (frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
+        self.call("on_start")
         try:
-            with StopSignals() as signals:
-                self.loop(signals)
+            with StopSignals() as signals, self.progress_bar() as bar:
+                for batch in self.batches():
+                    metrics = self.learn(batch)
+                    finished = self.evaluate_if_due(metrics)
+                    self.log(metrics)
+                    self.checkpoint_if_due(batch, finished, signals)
+                    self.show_progress(bar, batch, metrics)
+                    if finished:
+                        break
         except NonFiniteError:
             self.checkpoint("diagnostic_nonfinite", None)  # latest keeps the last good state
             self.logger.close()
@@ -318,81 +345,95 @@ class Training:
         finally:
             self.collector.shutdown()
         self.checkpoint("latest", self.last_eval.get("eval/episode_reward"), with_replay=True)
-        return self.report()
+        self.call("on_end")
 
-    def loop(self, signals: StopSignals) -> None:
-        train_cfg, agent = self.config.train, self.agent
-        next_eval = (agent.frames // train_cfg.eval_every_frames + 1) * train_cfg.eval_every_frames
-        next_checkpoint = (agent.frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
-        bar = tqdm(
+    def batches(self):
+        """The collector's batches; none for a resumed run whose training had already finished
+        (its frames, or a plateau): it goes straight to its final evaluation."""
+        finished_before = self.agent.frames >= self.total_frames or self.stopped == "plateau"
+        return iter(()) if finished_before else iter(self.collector)
+
+    def learn(self, batch: TensorDictBase) -> dict[str, float]:
+        """The agent learns from ``batch``; returns the batch's train/ and time/ metrics."""
+        agent = self.agent
+        learn_metrics = agent.learn(batch)
+        metrics = {f"train/{key}": value.item() for key, value in learn_metrics.items()}
+        check_finite(metrics, agent, agent.frames)
+        done = batch["next", "done"].squeeze(-1)
+        if done.any():
+            self.last_episode_reward = batch["next", "episode_reward"][done].mean().item()
+            metrics["train/episode_reward"] = self.last_episode_reward
+        elapsed = time.perf_counter() - self.start
+        metrics["time/fps"] = (agent.frames - self.start_frames) / (time.perf_counter() - self.process_start)
+        metrics["time/elapsed_s"] = elapsed
+        metrics["time/train_s"] = elapsed - self.eval_s
+        metrics["train/updates"] = agent.updates
+        self.call("on_learned", batch, metrics)
+        return metrics
+
+    def evaluate_if_due(self, metrics: dict[str, float]) -> bool:
+        """Evaluate on the held-out episodes every ``train.eval_every_frames`` and at the end
+        (adds the eval/ metrics, takes the best checkpoint); returns whether training is done."""
+        train_cfg, frames = self.config.train, self.agent.frames
+        out_of_time = train_cfg.max_wall_s is not None and metrics["time/train_s"] >= train_cfg.max_wall_s
+        finished = frames >= self.total_frames or out_of_time
+        if frames < self.next_eval and not finished:
+            return False
+        self.next_eval += train_cfg.eval_every_frames
+        eval_start = time.perf_counter()
+        self.last_eval, _, _ = evaluate(self.eval_env, self.agent.eval_policy, seed=self.eval_seed)
+        self.eval_s += time.perf_counter() - eval_start
+        metrics.update(self.last_eval)
+        self.eval_rewards.append(self.last_eval["eval/episode_reward"])
+        if out_of_time:
+            self.stopped = "max_wall_s"
+        if train_cfg.plateau_window is not None and plateau_reached(
+            self.eval_rewards, train_cfg.plateau_window, train_cfg.plateau_tolerance
+        ):
+            finished, self.stopped = True, "plateau"
+        if self.last_eval["eval/episode_reward"] > self.best_objective:
+            self.best_objective = self.last_eval["eval/episode_reward"]
+            self.checkpoint("best", self.best_objective)
+        self.call("on_evaluated", self.last_eval)
+        return finished
+
+    def log(self, metrics: dict[str, float]) -> None:
+        self.call("on_metrics", metrics)
+        self.logger.log(metrics, step=self.agent.frames)
+
+    def checkpoint_if_due(self, batch: TensorDictBase, finished: bool, signals: StopSignals) -> None:
+        """The resumable checkpoint every ``train.checkpoint_every_frames``, and on a stop signal
+        (then :class:`Interrupted`)."""
+        every, frames = self.config.train.checkpoint_every_frames, self.agent.frames
+        # Resumable checkpoints are taken where every env just ended its episode (the envs run
+        # in lockstep with a fixed horizon), so a resumed run restarts from fresh episodes
+        # exactly as the uninterrupted run does.
+        if frames >= self.next_checkpoint and bool(batch["next", "done"].squeeze(-1)[..., -1].all()):
+            self.next_checkpoint = (frames // every + 1) * every
+            self.checkpoint("latest", self.last_eval.get("eval/episode_reward"), with_replay=True)
+        if signals.received is not None and not finished:
+            self.checkpoint("latest", self.last_eval.get("eval/episode_reward"), with_replay=True)
+            raise Interrupted(signals.received, frames)
+
+    def progress_bar(self) -> tqdm:
+        return tqdm(
             total=self.total_frames,
-            initial=agent.frames,
-            disable=not train_cfg.progress,
+            initial=self.agent.frames,
+            disable=not self.config.train.progress,
             unit="frame",
             dynamic_ncols=True,
             file=sys.stdout,
         )
-        try:
-            # A resumed run whose training had already finished (its frames, or a plateau) goes
-            # straight to its final evaluation.
-            finished_before = agent.frames >= self.total_frames or self.stopped == "plateau"
-            for batch in self.collector if not finished_before else []:
-                learn_metrics = agent.learn(batch)
-                done = batch["next", "done"].squeeze(-1)
-                metrics = {f"train/{key}": value.item() for key, value in learn_metrics.items()}
-                check_finite(metrics, agent, agent.frames)
-                if done.any():
-                    self.last_episode_reward = batch["next", "episode_reward"][done].mean().item()
-                    metrics["train/episode_reward"] = self.last_episode_reward
-                elapsed = time.perf_counter() - self.start
-                metrics["time/fps"] = (agent.frames - self.start_frames) / (time.perf_counter() - self.process_start)
-                metrics["time/elapsed_s"] = elapsed
-                metrics["time/train_s"] = elapsed - self.eval_s
-                metrics["train/updates"] = agent.updates
-                out_of_time = train_cfg.max_wall_s is not None and elapsed - self.eval_s >= train_cfg.max_wall_s
-                finished = agent.frames >= self.total_frames or out_of_time
-                if agent.frames >= next_eval or finished:
-                    next_eval += train_cfg.eval_every_frames
-                    eval_start = time.perf_counter()
-                    self.last_eval, _, _ = evaluate(self.eval_env, agent.eval_policy, seed=self.eval_seed)
-                    self.eval_s += time.perf_counter() - eval_start
-                    metrics.update(self.last_eval)
-                    self.eval_rewards.append(self.last_eval["eval/episode_reward"])
-                    if out_of_time:
-                        self.stopped = "max_wall_s"
-                    if train_cfg.plateau_window is not None and plateau_reached(
-                        self.eval_rewards, train_cfg.plateau_window, train_cfg.plateau_tolerance
-                    ):
-                        finished, self.stopped = True, "plateau"
-                    if self.last_eval["eval/episode_reward"] > self.best_objective:
-                        self.best_objective = self.last_eval["eval/episode_reward"]
-                        self.checkpoint("best", self.best_objective)
-                for callback in self.callbacks:
-                    callback(self, metrics)
-                self.logger.log(metrics, step=agent.frames)
-                # Resumable checkpoints are taken where every env just ended its episode (the envs
-                # run in lockstep with a fixed horizon), so a resumed run restarts from fresh
-                # episodes exactly as the uninterrupted run does.
-                if agent.frames >= next_checkpoint and bool(done[..., -1].all()):
-                    next_checkpoint = (
-                        agent.frames // train_cfg.checkpoint_every_frames + 1
-                    ) * train_cfg.checkpoint_every_frames
-                    self.checkpoint("latest", self.last_eval.get("eval/episode_reward"), with_replay=True)
-                if signals.received is not None and not finished:
-                    self.checkpoint("latest", self.last_eval.get("eval/episode_reward"), with_replay=True)
-                    raise Interrupted(signals.received, agent.frames)
-                bar.update(batch.numel())
-                bar.set_postfix(
-                    fps=f"{metrics['time/fps']:.0f}",
-                    ep_reward=f"{self.last_episode_reward:.1f}",
-                    data_Mbit=f"{self.last_eval.get('eval/data_bits', float('nan')) / 1e6:.1f}",
-                    energy_kJ=f"{self.last_eval.get('eval/energy_J', float('nan')) / 1e3:.1f}",
-                    fairness=f"{self.last_eval.get('eval/fairness', float('nan')):.2f}",
-                )
-                if finished:
-                    break
-        finally:
-            bar.close()
+
+    def show_progress(self, bar: tqdm, batch: TensorDictBase, metrics: dict[str, float]) -> None:
+        bar.update(batch.numel())
+        bar.set_postfix(
+            fps=f"{metrics['time/fps']:.0f}",
+            ep_reward=f"{self.last_episode_reward:.1f}",
+            data_Mbit=f"{self.last_eval.get('eval/data_bits', float('nan')) / 1e6:.1f}",
+            energy_kJ=f"{self.last_eval.get('eval/energy_J', float('nan')) / 1e3:.1f}",
+            fairness=f"{self.last_eval.get('eval/fairness', float('nan')):.2f}",
+        )
 
     def report(self) -> dict[str, Any]:
         """Final evaluation against a random policy on the same episodes, summary and plots."""
