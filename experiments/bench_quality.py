@@ -17,7 +17,7 @@ learner alike; the per-seed numbers are in the JSON.
 episodes of its seed (``seed + eval.seed_offset``), with the clock paused while it evaluates,
 and is compared with Greedy at full power and the Tour evaluated on those same episodes.
 - Ours: ``uavbls.train.Training`` (the CLI's pipeline) with ``train.max_wall_s`` = budget, every
-  ``train.eval_every_frames`` of the regime; ``experiments.learning_curves`` records the curve.
+  ``train.eval_every_frames`` of the regime; ``uavbls.benchmarking.run_trial`` records the curve.
 - SB3: its defaults (``SAC("MlpPolicy", env)``: one env, one 256-sample update per step, 256×256
   networks; ``PPO("MlpPolicy", ...)`` on ``make_vec_env(n_envs=8)``: 2048-step rollouts, 10
   epochs of 64), on ``gymnasium.make("uavbls/UavBls-v0", config=<the same env config>)``,
@@ -66,7 +66,7 @@ def plateau(curve: list[dict[str, float]]) -> float:
 
 # ---------------------------------------------------------------------------------------- runs
 def run_ours(learner: str, point: str, seed: int, budget_s: float) -> dict[str, Any]:
-    from experiments.learning_curves import run_trial
+    from uavbls.benchmarking import run_trial
 
     overrides = [f"algo={learner}", *GRID[point], *COMMON]
     return run_trial(f"{learner}/{point}", overrides, seed, budget_s)
@@ -92,15 +92,18 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 
-    from experiments.learning_curves import compose_run, first_time_reaching
+    from uavbls.benchmarking import TRIAL_DEFAULTS, first_time_reaching
     from uavbls.builders import make_env, resolve_choices
     from uavbls.config import to_config
     from uavbls.envs.gym import ENV_ID
     from uavbls.scoring import evaluate, reference_summaries
+    from uavbls.study import compose_train_config
 
     torch.set_num_threads(1)
     # Our config with an MLP actor gives the env config and the evaluation episodes SB3 is held to.
-    config = to_config(compose_run(["algo=sac", "model.actor=mlp", *GRID[point], *COMMON, f"seed={seed}"]))
+    config = to_config(
+        compose_train_config([*TRIAL_DEFAULTS, "algo=sac", "model.actor=mlp", *GRID[point], *COMMON, f"seed={seed}"])
+    )
     eval_env = make_env(config, resolve_choices(config), batch_size=config.eval.episodes, device="cpu", seed=seed)
     eval_seed = seed + config.eval.seed_offset
     env_kwargs = {"config": config.env}

@@ -38,8 +38,10 @@ from typing import Any
 import torch
 import torchrl
 
-from uavbls.benchmarking import agent_with_filled_buffer, compose_config, cpu_model, interleaved_ms, write_json
+from uavbls.benchmarking import BENCHMARK_DEFAULTS, agent_with_filled_buffer, cpu_model, interleaved_ms, write_json
+from uavbls.config import to_config
 from uavbls.envs import UavBlsEnv
+from uavbls.study import compose_train_config
 
 # The SAC-PP update's models against N: the temporal Performer (flat MLP critic), the sensor-token
 # actor with the flat critic, and the fully N-independent token model (set critic).
@@ -89,7 +91,7 @@ def fit_line(x: list[float], y: list[float]) -> dict[str, float]:
 def bench_env(args: argparse.Namespace) -> list[dict[str, Any]]:
     rows = []
     for n_sensors in args.sensors:
-        env_config = compose_config([f"env.n_sensors={n_sensors}"]).env
+        env_config = to_config(compose_train_config([*BENCHMARK_DEFAULTS, f"env.n_sensors={n_sensors}"])).env
         for batch in args.env_batch:
             env = UavBlsEnv(env_config, batch_size=batch, device="cpu", seed=0)
             td = env.reset()

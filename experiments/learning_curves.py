@@ -2,14 +2,16 @@
 
 ``python -m experiments.learning_curves --budget-s 300 --seeds 0 1 --trial NAME OVERRIDE ... [--trial ...]``
 
-Each trial is a name and the ``uavbls.train`` overrides that define it. Every run trains in this
-process through ``uavbls.train.Training`` (the CLI's own pipeline) with ``train.max_wall_s`` set
-to the budget, evaluates deterministically every ``train.eval_every_frames`` frames on the run's
-held-out episodes (``eval.episodes`` of them), and records, at each evaluation, the training wall
-seconds (evaluation time excluded), frames, updates and the evaluation metrics. The references
-(Tour, Greedy at full power, seeded random) come from each run's own final report, on the same
-episodes, so each run also gets the first time its evaluation reached Greedy and the Tour. Runs are interleaved by seed, and the JSON is rewritten
-after every run, so an interrupted study keeps what it measured.
+Each trial is a name and the ``uavbls.train`` overrides that define it. Every run
+(``uavbls.benchmarking.run_trial``) trains in this process through ``uavbls.train.Training``
+(the CLI's own pipeline) with ``train.max_wall_s`` set to the budget, evaluates
+deterministically every ``train.eval_every_frames`` frames on the run's held-out episodes
+(``eval.episodes`` of them), and records, at each evaluation, the training wall seconds
+(evaluation time excluded), frames, updates and the evaluation metrics. The references (Tour,
+Greedy at full power, seeded random) come from each run's own final report, on the same
+episodes, so each run also gets the first time its evaluation reached Greedy and the Tour. Runs
+are interleaved by seed, and the JSON is rewritten after every run, so an interrupted study
+keeps what it measured.
 
 Example (the ablations of docs/algorithms.md)::
 
@@ -20,77 +22,10 @@ Example (the ablations of docs/algorithms.md)::
 from __future__ import annotations
 
 import argparse
-import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-from hydra import compose, initialize_config_dir
-
-from uavbls.benchmarking import CONF_DIR, machine_info, write_json
-from uavbls.hooks import TrainingHook
-from uavbls.schemas import register_configs
-from uavbls.train import Training
-
-OBJECTIVE = "eval/episode_reward"
-
-
-def compose_run(overrides: list[str]):
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(
-            "config", overrides=["logger=none", "device=cpu", "train.progress=false", "train.plots=false", *overrides]
-        )
-
-
-class Curve(TrainingHook):
-    """A training hook: the evaluation metrics against training wall seconds."""
-
-    def __init__(self) -> None:
-        self.points: list[dict[str, float]] = []
-
-    def on_metrics(self, training: Training, metrics: dict[str, float]) -> None:
-        if OBJECTIVE in metrics:
-            self.points.append(
-                {
-                    "wall_s": metrics["time/train_s"],
-                    "frames": training.agent.frames,
-                    "updates": training.agent.updates,
-                    **{
-                        k: v for k, v in metrics.items() if k.startswith(("eval/", "train/")) and not k.endswith("_std")
-                    },
-                }
-            )
-
-
-def first_time_reaching(points: list[dict[str, float]], threshold: float) -> float | None:
-    return next((p["wall_s"] for p in points if p[OBJECTIVE] >= threshold), None)
-
-
-def run_trial(name: str, overrides: list[str], seed: int, budget_s: float) -> dict[str, Any]:
-    cfg = compose_run([*overrides, f"seed={seed}", f"train.max_wall_s={budget_s}"])
-    curve = Curve()
-    with tempfile.TemporaryDirectory() as run_dir:
-        training = Training(cfg, Path(run_dir), hooks=[curve])
-        start = time.perf_counter()
-        result = training.run()
-        total_s = time.perf_counter() - start
-    references = result["reference_policies"]  # evaluated by the run's own report, on its episodes
-    record: dict[str, Any] = {
-        "trial": name,
-        "overrides": overrides,
-        "seed": seed,
-        "frames": result["frames"],
-        "updates": result["updates"],
-        "total_s": total_s,
-        "final": result["metrics"],
-        "curve": curve.points,
-        "references": {k: v[OBJECTIVE] for k, v in references.items()},
-    }
-    for label in ("greedy_full", "tour"):
-        if label in record["references"]:
-            record[f"time_to_{label}_s"] = first_time_reaching(curve.points, record["references"][label])
-    return record
+from uavbls.benchmarking import OBJECTIVE, machine_info, run_trial, write_json
 
 
 def summarise(records: list[dict[str, Any]]) -> None:

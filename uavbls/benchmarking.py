@@ -7,21 +7,32 @@ import json
 import os
 import platform
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tensordict
 import torch
 import torchrl
-from hydra import compose, initialize_config_dir
 
 from uavbls.config import Config, to_config
-from uavbls.schemas import register_configs
+from uavbls.hooks import TrainingHook
+from uavbls.study import compose_train_config
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+if TYPE_CHECKING:
+    from uavbls.train import Training
+
+# Under the overrides of every benchmark's config (``uavbls.study.compose_train_config``): the
+# logger off, on the CPU unless the overrides say otherwise, and in the per-frame regime, which
+# the benchmarks of docs/performance.md measure (``regime=parallel`` measures the default).
+BENCHMARK_DEFAULTS = ["logger=none", "device=cpu", "regime=per_frame"]
+# Under the overrides of every learning-curve run (:func:`run_trial`): the logger off, on the CPU,
+# in the regime the overrides choose (the default: parallel), no progress bar, no plots.
+TRIAL_DEFAULTS = ["logger=none", "device=cpu", "train.progress=false", "train.plots=false"]
+OBJECTIVE = "eval/episode_reward"
 
 
 def cpu_model() -> str:
@@ -60,16 +71,6 @@ def machine_info(device: str | torch.device) -> dict[str, Any]:
     return info
 
 
-def compose_config(overrides: list[str]) -> Config:
-    """The typed config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``
-    of this checkout, with the logger off and on the CPU unless the overrides say otherwise, and
-    in the per-frame regime: the benchmarks of docs/performance.md measure it (``regime=parallel``
-    in the overrides measures the default)."""
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return to_config(compose("config", overrides=["logger=none", "device=cpu", "regime=per_frame", *overrides]))
-
-
 def write_json(path: Path, record: dict) -> None:
     """Write a benchmark's result record (creating its folder) and say where."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -87,7 +88,9 @@ def agent_with_filled_buffer(
     from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
 
     device = torch.device(device)
-    config = compose_config([f"device={device.type}", "train.progress=false", *overrides])
+    config = to_config(
+        compose_train_config([*BENCHMARK_DEFAULTS, f"device={device.type}", "train.progress=false", *overrides])
+    )
     seed_everything(0)
     choices = resolve_choices(config)
     env = make_env(config, choices, batch_size=n_envs, device=device, seed=0)
@@ -164,3 +167,62 @@ def bench_batched(batch: int, settings: argparse.Namespace) -> dict[str, float]:
         "step_ms": step_ms,
         "raw_step_ms": raw_ms,
     }
+
+
+# ---------------------------------------------------------------------------- learning curves
+class Curve(TrainingHook):
+    """A training hook: the evaluation metrics against training wall seconds."""
+
+    def __init__(self) -> None:
+        self.points: list[dict[str, float]] = []
+
+    def on_metrics(self, training: Training, metrics: dict[str, float]) -> None:
+        if OBJECTIVE in metrics:
+            self.points.append(
+                {
+                    "wall_s": metrics["time/train_s"],
+                    "frames": training.agent.frames,
+                    "updates": training.agent.updates,
+                    **{
+                        k: v for k, v in metrics.items() if k.startswith(("eval/", "train/")) and not k.endswith("_std")
+                    },
+                }
+            )
+
+
+def first_time_reaching(points: list[dict[str, float]], threshold: float) -> float | None:
+    """The training wall seconds of a curve's first evaluation at or above ``threshold``, or None."""
+    return next((p["wall_s"] for p in points if p[OBJECTIVE] >= threshold), None)
+
+
+def run_trial(name: str, overrides: list[str], seed: int, budget_s: float) -> dict[str, Any]:
+    """Train ``overrides`` (over :data:`TRIAL_DEFAULTS`) on ``seed`` in this process through
+    ``uavbls.train.Training`` for ``budget_s`` training wall seconds (``train.max_wall_s``), and
+    return its record: the learning curve, the final evaluation, the references (Tour, Greedy at
+    full power, random) of the run's own report on its held-out episodes, and the first time the
+    curve reached Greedy and the Tour."""
+    from uavbls.train import Training
+
+    cfg = compose_train_config([*TRIAL_DEFAULTS, *overrides, f"seed={seed}", f"train.max_wall_s={budget_s}"])
+    curve = Curve()
+    with tempfile.TemporaryDirectory() as run_dir:
+        training = Training(cfg, Path(run_dir), hooks=[curve])
+        start = time.perf_counter()
+        result = training.run()
+        total_s = time.perf_counter() - start
+    references = result["reference_policies"]  # evaluated by the run's own report, on its episodes
+    record: dict[str, Any] = {
+        "trial": name,
+        "overrides": overrides,
+        "seed": seed,
+        "frames": result["frames"],
+        "updates": result["updates"],
+        "total_s": total_s,
+        "final": result["metrics"],
+        "curve": curve.points,
+        "references": {k: v[OBJECTIVE] for k, v in references.items()},
+    }
+    for label in ("greedy_full", "tour"):
+        if label in record["references"]:
+            record[f"time_to_{label}_s"] = first_time_reaching(curve.points, record["references"][label])
+    return record
