@@ -74,6 +74,6 @@ def test_ci_and_the_readme_install_from_the_committed_constraints():
 def test_the_newest_dependencies_check_is_documented_and_refreshes_the_constraints():
     script = (REPO / ".ci" / "newest-deps").read_text()
     assert 'pip" install -q -e ".[test]"' in script and "-c" not in script.split('pip" install', 1)[1].split("\n")[0]
-    assert '-m "not slow"' in script and "freeze --exclude uavbls" in script and "> .ci/constraints.txt" in script
+    assert '-m "not slow"' in script and "freeze --all --exclude uavbls" in script and "> .ci/constraints.txt" in script
     usage = (REPO / "docs" / "usage.md").read_text()
     assert "bash .ci/newest-deps" in usage and "bash .ci/newest-deps --write" in usage

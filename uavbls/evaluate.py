@@ -137,7 +137,7 @@ def evaluate_run(args: EvaluateConfig, env_overrides: dict[str, Any] | None = No
     return result
 
 
-@hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
+@hydra.main(config_path="pkg://uavbls.conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_grad_enabled(False)
     # Only the env.* keys typed on the command line change the run's scenario (cfg.env holds the

@@ -35,10 +35,10 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.singleton import Singleton
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from uavbls.conf import CONF_DIR
 from uavbls.store import eval_curve, read_record, run_key, stale_reason, write_record
 
 log = logging.getLogger("uavbls.study")
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
 
 
@@ -218,7 +218,7 @@ class StudyJobConfig:
 ConfigStore.instance().store(name="study_job_schema", node=StudyJobConfig)
 
 
-@hydra.main(config_path="../conf", config_name="study_job", version_base="1.3")
+@hydra.main(config_path="pkg://uavbls.conf", config_name="study_job", version_base="1.3")
 def main(cfg: DictConfig) -> dict[str, Any]:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", force=True)
     plan = json.loads(Path(cfg.plan).read_text())

@@ -514,7 +514,7 @@ def error_message(error: Exception, run_dir: Path | None) -> tuple[str, int]:
     return f"Invalid configuration: {error}", 2
 
 
-@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@hydra.main(config_path="pkg://uavbls.conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     run_dir: Path | None = None
     try:
