@@ -5,7 +5,7 @@ One script for the short GPU lease this project sometimes gets: every section wr
 when it ends, and a variant that fails records its error instead of stopping the rest.
 
 1. **Env step.** The batched env on the device: steps per second through ``env.step`` and the
-   raw ``env._step`` for batch sizes B (``bench_env.bench_batched``).
+   raw ``env._step`` for batch sizes B (``uavbls.benchmarking.bench_batched``).
 2. **Update.** One gradient update of SAC and SAC-PP at the training defaults, buffer and
    networks on the device, at batch 256 and a large batch: eager, ``compile.enabled=true``
    (inductor, Triton kernels) and ``compile.mode=reduce-overhead`` (CUDA graphs around the
@@ -40,9 +40,7 @@ from typing import Any
 
 import torch
 
-from experiments.bench_env import bench_batched
-from experiments.profile_update import one_update
-from uavbls.benchmarking import agent_with_filled_buffer, machine_info, write_json
+from uavbls.benchmarking import agent_with_filled_buffer, bench_batched, interleaved_ms, machine_info, write_json
 from uavbls.hooks import Stopwatch
 from uavbls.study import compose_train_config
 from uavbls.train import Training
@@ -122,22 +120,13 @@ def time_update(algo: str, batch: int, variant: str, args: argparse.Namespace, d
         steps=max(32, -(-2 * batch // 64)),
     )
 
-    update = one_update(agent)
-
-    def updates(n: int) -> None:
-        for _ in range(n):
-            update()
-
+    update = agent.gradient_step
     start = time.perf_counter()
-    updates(3)  # compiles, and CUDA graphs record on their first calls
+    for _ in range(3):  # compiles, and CUDA graphs record on their first calls
+        update()
     synchronize(device)
     warmup_s = time.perf_counter() - start
-    per_update_ms = []
-    for _ in range(args.rounds):
-        start = time.perf_counter()
-        updates(args.updates)
-        synchronize(device)
-        per_update_ms.append(1e3 * (time.perf_counter() - start) / args.updates)
+    per_update_ms = interleaved_ms({"update": update}, args.rounds, args.updates, warmup=0, device=device)["update"]
     ms = statistics.median(per_update_ms)
     return {"ms_per_update": ms, "updates_per_s": 1e3 / ms, "warmup_s": warmup_s, "rounds_ms": per_update_ms}
 

@@ -67,11 +67,6 @@ def build_agent(extra: list[str]):
     return agent, overrides
 
 
-def one_update(agent) -> Callable[[], None]:
-    """``agent.gradient_step``: kept only while experiments/bench_gpu.py imports it from here."""
-    return agent.gradient_step
-
-
 def plain_torch_sac_update(
     obs_dim: int, action_dim: int, hidden: int, batch: int, compiled: bool = False
 ) -> Callable[[], None]:
