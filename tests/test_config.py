@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
-import pytest
-from hydra.errors import ConfigCompositionException
+import json
 
+import pytest
+from conftest import REPO, run_cli
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from uavbls import physics
 from uavbls.algos import ALGORITHMS
-from uavbls.builders import resolve_choices
-from uavbls.config import to_config
-from uavbls.validation import ConfigError
+from uavbls.builders import load_run_config, resolve_choices
+from uavbls.config import CompileMode, ModelConfig, to_config
+from uavbls.envs.config import Access, Observation
+from uavbls.store import run_key
+from uavbls.validation import Choice, ConfigError
 
 
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))
@@ -72,10 +79,106 @@ def test_prioritized_replay_for_ppo_is_rejected(compose_config):
         resolve_choices(to_config(compose_config(["algo=ppo", "replay=prioritized"])))
 
 
-@pytest.mark.parametrize(
-    ("override", "field"),
-    [("compile.mode=fast", "compile.mode"), ("compile.cpu_simdlen=4", "compile.cpu_simdlen")],
-)
-def test_invalid_compile_settings_fail_at_composition(compose_config, override, field):
-    with pytest.raises(ConfigError, match=field):
-        to_config(compose_config([override]))
+def test_invalid_compile_settings_fail_at_composition(compose_config):
+    with pytest.raises(ConfigCompositionException) as error:
+        compose_config(["compile.mode=fast"])
+    assert "compile.mode" in composition_message(error.value)
+    with pytest.raises(ConfigError, match=r"compile\.cpu_simdlen"):
+        to_config(compose_config(["compile.cpu_simdlen=4"]))
+
+
+# --------------------------------------------------------------------------- closed string choices
+def composition_message(error: BaseException) -> str:
+    """What Hydra prints for a composition error: the error and the OmegaConf error it wraps."""
+    return f"{error}\n{error.__cause__}"
+
+
+CHOICE_FIELDS = [
+    # (override prefix, field, allowed values in the schema's order)
+    ([], "model.actor", ["auto", "performer", "mlp"]),
+    ([], "model.activation", ["relu", "tanh", "elu"]),
+    ([], "model.critic_norm", ["none", "layer"]),
+    ([], "model.critic", ["mlp", "set"]),
+    ([], "model.tokens", ["temporal", "sensors"]),
+    ([], "model.attention", ["favor", "softmax"]),
+    ([], "replay.kind", ["auto", "prioritized", "uniform"]),
+    ([], "logger.backend", ["wandb", "tensorboard", "csv", "none"]),
+    ([], "logger.mode", ["offline", "online", "disabled"]),
+    ([], "compile.mode", ["default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs"]),
+    ([], "env.channel.fading", ["expected", "sampled"]),
+    ([], "env.channel.access", ["ofdma", "tdma", "noma"]),
+    ([], "env.reward.fairness_over", ["energy", "data"]),
+    ([], "env.layout", ["fixed", "resample"]),
+    ([], "env.observation", ["paper", "rich"]),
+    (["algo=sac"], "algo.loss_function", ["l2", "smooth_l1"]),
+    (["algo=td3"], "algo.loss_function", ["l2", "smooth_l1"]),
+]
+
+
+@pytest.mark.parametrize(("prefix", "field", "allowed"), CHOICE_FIELDS, ids=[f"{p}{f}" for p, f, _ in CHOICE_FIELDS])
+def test_a_value_outside_a_closed_choice_fails_at_composition_naming_field_and_values(
+    compose_config, prefix, field, allowed
+):
+    with pytest.raises(ConfigCompositionException) as error:
+        compose_config([*prefix, f"{field}=bogus"])
+    message = composition_message(error.value)
+    assert f"{field}=bogus" in message and f"full_key: {field}" in message
+    assert f"expected one of [{', '.join(allowed)}]" in message
+    for value in allowed:  # and every allowed value composes
+        to_config(compose_config([*prefix, f"{field}={value}"]))
+
+
+def test_every_choice_member_is_its_plain_string():
+    """OmegaConf looks a member up by its name, and YAML, JSON and the store's keys see its value:
+    the two must be the same string, and the member must behave as that string."""
+    choices = [Observation, Access, CompileMode, *Choice.__subclasses__()]
+    assert len(set(choices)) >= 14
+    for choice in choices:
+        for member in choice:
+            assert member.name == member.value == str(member) == f"{member}" == json.loads(json.dumps(member))
+            assert member == member.value and hash(member) == hash(member.value) and repr(member) == repr(member.value)
+    assert set(Access) == set(physics.ACCESS_SCHEMES)
+
+
+def test_the_resolved_config_holds_plain_strings_so_run_keys_and_saved_configs_do_not_change(compose_config):
+    cfg = compose_config(["algo=td3", "env.observation=paper", "compile.mode=max-autotune", "model.critic=set"])
+    container = OmegaConf.to_container(cfg, resolve=True)
+    plain = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
+    # The store's run key, a JSON dump and the YAML of the run folder's config.yaml: as of plain strings.
+    assert run_key(cfg) == run_key(plain)
+    assert json.dumps(container, sort_keys=True) == json.dumps(plain, sort_keys=True)
+    assert OmegaConf.to_yaml(cfg, resolve=True) == OmegaConf.to_yaml(OmegaConf.create(plain))
+    for key, value in [("env.observation", "paper"), ("algo.loss_function", "l2"), ("compile.mode", "max-autotune")]:
+        member = OmegaConf.select(cfg, key)
+        assert isinstance(member, Choice) and member == value
+        assert type(OmegaConf.select(OmegaConf.create(plain), key)) is str
+    config = to_config(cfg)
+    assert config.env.observation == "paper" and config.env.observation is Observation.paper
+
+
+def test_a_saved_config_yaml_of_plain_strings_loads_typed_for_resume(compose_config, tmp_path):
+    cfg = compose_config(["env.observation=paper", "env.channel.access=noma", "compile.mode=reduce-overhead"])
+    (tmp_path / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(OmegaConf.to_container(cfg))))
+    assert "observation: paper\n" in (tmp_path / "config.yaml").read_text()
+    config = to_config(load_run_config(tmp_path))
+    assert config.env.observation is Observation.paper and config.env.channel.access is Access.noma
+    assert config.compile.mode is CompileMode("reduce-overhead")
+
+
+def test_a_schema_built_in_python_gets_members_and_refuses_other_strings():
+    model = ModelConfig(actor="mlp", attention="softmax")
+    assert type(model.actor).__name__ == "Actor" and model.actor == "mlp" and model.attention == "softmax"
+    with pytest.raises(ConfigError, match=r"^model\.tokens='time' is invalid: must be 'temporal' or 'sensors'$"):
+        ModelConfig(tokens="time")
+
+
+@pytest.mark.slow
+def test_a_bad_choice_on_the_command_line_stops_with_a_short_message_naming_field_and_values(tmp_path):
+    result = run_cli("uavbls.train", ["logger=none", "env.observation=bogus", f"hydra.run.dir={tmp_path}"], cwd=REPO)
+    assert result.returncode != 0
+    assert "env.observation=bogus" in result.stderr and "expected one of [paper, rich]" in result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.splitlines()) < 12
+    assert not (tmp_path / "config.yaml").exists()
+    result = run_cli("uavbls.evaluate", [f"run_dir={tmp_path}", "env.layout=grid"], cwd=REPO)
+    assert result.returncode != 0 and "expected one of [fixed, resample]" in result.stderr
+    assert "Traceback" not in result.stderr

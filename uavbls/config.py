@@ -1,7 +1,8 @@
 """Typed schemas of every Hydra config group, stored in Hydra's ConfigStore.
 
 Each YAML file under ``conf/`` starts from one of these schemas (``defaults: [<group>_schema]``),
-so an unknown key or a wrongly typed value fails when the config is composed, and
+so an unknown key, a wrongly typed value or a string outside a field's closed set of choices (a
+:class:`~uavbls.validation.Choice` enum) fails when the config is composed, and
 :func:`to_config` (called before anything is built) runs the ``__post_init__`` range checks.
 Network input/output shapes never live here: they come from the env specs.
 """
@@ -17,27 +18,114 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from uavbls.envs.config import EnvConfig
-from uavbls.validation import ConfigError, first_line, require, require_device, require_finite_numbers
+from uavbls.validation import (
+    Choice,
+    ConfigError,
+    convert_choices,
+    first_line,
+    require,
+    require_device,
+    require_finite_numbers,
+)
 
 T = TypeVar("T")
+
+
+class Actor(Choice):
+    """``model.actor``: the actor's backbone; ``auto`` is the algorithm's default."""
+
+    auto = "auto"
+    performer = "performer"
+    mlp = "mlp"
+
+
+class Activation(Choice):
+    """``model.activation``."""
+
+    relu = "relu"
+    tanh = "tanh"
+    elu = "elu"
+
+
+class CriticNorm(Choice):
+    """``model.critic_norm``."""
+
+    none = "none"
+    layer = "layer"
+
+
+class Critic(Choice):
+    """``model.critic``: the Q (or value) networks' architecture."""
+
+    mlp = "mlp"
+    set = "set"
+
+
+class Tokens(Choice):
+    """``model.tokens``: what the Performer actor's tokens are."""
+
+    temporal = "temporal"
+    sensors = "sensors"
+
+
+class Attention(Choice):
+    """``model.attention``."""
+
+    favor = "favor"
+    softmax = "softmax"
+
+
+class ReplayKind(Choice):
+    """``replay.kind``; ``auto`` is the algorithm's default."""
+
+    auto = "auto"
+    prioritized = "prioritized"
+    uniform = "uniform"
+
+
+class LoggerBackend(Choice):
+    """``logger.backend``."""
+
+    wandb = "wandb"
+    tensorboard = "tensorboard"
+    csv = "csv"
+    none = "none"
+
+
+class WandbMode(Choice):
+    """``logger.mode``: wandb's mode."""
+
+    offline = "offline"
+    online = "online"
+    disabled = "disabled"
+
+
+# ``compile.mode``: torch.compile's modes. Their names hold hyphens, so the enum is made with the
+# functional API (a member's name must equal its value: OmegaConf looks members up by name).
+CompileMode = Choice(  # type: ignore[misc]
+    "CompileMode",
+    [(mode, mode) for mode in ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")],
+    module=__name__,
+    qualname="CompileMode",
+)
 
 
 @dataclass
 class ModelConfig:
     """Actor and critic networks (widths only; shapes come from the env specs)."""
 
-    actor: str = "auto"  # "performer" | "mlp" | "auto" (the algorithm's default: performer for sac_pp)
+    actor: Actor = Actor.auto  # "performer" | "mlp" | "auto" (the algorithm's default: performer for sac_pp)
     # 128×128 rather than the MuJoCo-standard 256×256: a third of the compute per update, so the
     # default run learns within a few CPU minutes (model.actor_hidden=[256,256] restores it).
     actor_hidden: list[int] = field(default_factory=lambda: [128, 128])  # MLP actor / Performer head widths
     critic_hidden: list[int] = field(default_factory=lambda: [128, 128])  # Q-network (or PPO value) widths
-    activation: str = "relu"  # "relu" | "tanh" | "elu"
+    activation: Activation = Activation.relu  # "relu" | "tanh" | "elu"
     # "layer": a LayerNorm after each hidden layer of the Q (or value) networks, as FastSAC's and
     # FastTD3's critics, against value overestimation when few large updates meet much new data.
-    critic_norm: str = "none"  # "none" | "layer"
+    critic_norm: CriticNorm = CriticNorm.none  # "none" | "layer"
     # "mlp": the flat observation (and action); "set": a DeepSets encoder over the sensor tokens,
     # invariant to their order and independent of their number (docs/generalisation.md).
-    critic: str = "mlp"  # "mlp" | "set" (Q networks and PPO's value network alike)
+    critic: Critic = Critic.mlp  # "mlp" | "set" (Q networks and PPO's value network alike)
     # Width of the set critic's per-token network φ. It runs on every (sample, token) pair, so
     # its cost grows with N; ρ keeps critic_hidden. A SAC-PP token update at N = 20, batch 1024,
     # one thread: 225 ms at 32, 294 ms at 64, 486 ms at 128 (bench_scaling, docs/generalisation.md).
@@ -45,35 +133,17 @@ class ModelConfig:
     # Performer actor (Choromanski et al. 2021). "temporal": the last `history` observations are the
     # tokens (the paper's temporal-dependency motivation); "sensors": one token per sensor plus a
     # UAV token, which makes the actor independent of the number of sensors.
-    tokens: str = "temporal"
+    tokens: Tokens = Tokens.temporal
     history: int = 4  # K, observations per temporal token sequence (also fed to the critic)
     d_model: int = 32  # attention width (small: the tokens are few and the update must stay cheap on CPU)
     n_heads: int = 2
     n_layers: int = 1
     n_features: int = 32  # FAVOR+ random features per head
-    attention: str = "favor"  # "favor" (linear, FAVOR+) | "softmax" (exact attention)
+    attention: Attention = Attention.favor  # "favor" (linear, FAVOR+) | "softmax" (exact attention)
     redraw_every: int = 1000  # redraw FAVOR+ features every N gradient updates (0 = never)
 
     def __post_init__(self) -> None:
-        require(
-            self.actor in ("auto", "performer", "mlp"),
-            "model.actor",
-            self.actor,
-            "must be 'auto', 'performer' or 'mlp'",
-        )
-        require(
-            self.activation in ("relu", "tanh", "elu"),
-            "model.activation",
-            self.activation,
-            "must be 'relu', 'tanh' or 'elu'",
-        )
-        require(
-            self.critic_norm in ("none", "layer"), "model.critic_norm", self.critic_norm, "must be 'none' or 'layer'"
-        )
-        require(self.tokens in ("temporal", "sensors"), "model.tokens", self.tokens, "must be 'temporal' or 'sensors'")
-        require(
-            self.attention in ("favor", "softmax"), "model.attention", self.attention, "must be 'favor' or 'softmax'"
-        )
+        convert_choices(self, "model")
         for name in ("actor_hidden", "critic_hidden"):
             widths = getattr(self, name)
             require(
@@ -97,7 +167,7 @@ class ModelConfig:
 class ReplayConfig:
     """Replay buffer of the off-policy algorithms; prioritized = PER (Schaul et al. 2016)."""
 
-    kind: str = "auto"  # "prioritized" | "uniform" | "auto" (the algorithm's default)
+    kind: ReplayKind = ReplayKind.auto  # "prioritized" | "uniform" | "auto" (the algorithm's default)
     capacity: int = 1_000_000  # transitions kept
     alpha: float = 0.6  # PER prioritisation exponent α (Schaul et al.: 0.6 proportional)
     beta_init: float = 0.4  # PER importance-sampling exponent β at the start ...
@@ -105,12 +175,7 @@ class ReplayConfig:
     eps: float = 1e-6  # added to |δ| so no transition gets zero priority
 
     def __post_init__(self) -> None:
-        require(
-            self.kind in ("auto", "prioritized", "uniform"),
-            "replay.kind",
-            self.kind,
-            "must be 'auto', 'prioritized' or 'uniform'",
-        )
+        convert_choices(self, "replay")
         require(self.capacity >= 1, "replay.capacity", self.capacity, "must be an integer >= 1")
         require(self.alpha >= 0, "replay.alpha", self.alpha, "must be >= 0")
         for name in ("beta_init", "beta_final"):
@@ -122,8 +187,9 @@ class ReplayConfig:
 class LoggerConfig:
     """Where metrics go besides the run folder's ``metrics.jsonl`` (always written)."""
 
-    backend: str = "wandb"  # "wandb" | "tensorboard" (pip install -e ".[tensorboard]") | "csv" | "none"
-    mode: str = "offline"  # wandb mode: "offline" (no account or network) | "online" | "disabled"
+    # "tensorboard" needs the tensorboard package: pip install -e ".[tensorboard]"
+    backend: LoggerBackend = LoggerBackend.wandb
+    mode: WandbMode = WandbMode.offline  # wandb mode: "offline" (no account or network) | "online" | "disabled"
     project: str = "uavbls"
     entity: str | None = None
     group: str | None = None  # wandb group; None = "<algo>-n<sensors>" so seeds of one setting group together
@@ -131,23 +197,12 @@ class LoggerConfig:
     init_timeout_s: float = 30.0  # give up on wandb.init after this long and continue with the local log
 
     def __post_init__(self) -> None:
-        require(
-            self.backend in ("wandb", "tensorboard", "csv", "none"),
-            "logger.backend",
-            self.backend,
-            "must be 'wandb', 'tensorboard', 'csv' or 'none'",
-        )
+        convert_choices(self, "logger")
         require(
             self.backend != "tensorboard" or importlib.util.find_spec("tensorboard") is not None,
             "logger.backend",
             self.backend,
             'needs the tensorboard package: pip install -e ".[tensorboard]"',
-        )
-        require(
-            self.mode in ("offline", "online", "disabled"),
-            "logger.mode",
-            self.mode,
-            "must be 'offline', 'online' or 'disabled'",
         )
         require(self.init_timeout_s > 0, "logger.init_timeout_s", self.init_timeout_s, "must be > 0")
 
@@ -198,9 +253,6 @@ class EvalConfig:
         require(self.episodes >= 1, "eval.episodes", self.episodes, "must be an integer >= 1")
 
 
-COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
-
-
 @dataclass
 class CompileConfig:
     """``torch.compile`` of the loss computation (its backward is compiled too, by AOTAutograd).
@@ -211,7 +263,7 @@ class CompileConfig:
     """
 
     enabled: bool = False
-    mode: str = "default"  # torch.compile mode: default | reduce-overhead (CUDA graphs) | max-autotune | max-autotune-no-cudagraphs
+    mode: CompileMode = CompileMode["default"]  # torch.compile's mode; reduce-overhead uses CUDA graphs
     # Inductor's fallback_random: compiled code draws its random numbers with eager's kernels, so a
     # compiled update samples the same noise as the eager one for a seed (and learns the same).
     fallback_random: bool = True
@@ -222,7 +274,7 @@ class CompileConfig:
     cpu_simdlen: int | None = 1
 
     def __post_init__(self) -> None:
-        require(self.mode in COMPILE_MODES, "compile.mode", self.mode, f"must be one of {list(COMPILE_MODES)}")
+        convert_choices(self, "compile")
         require(
             self.cpu_simdlen in (None, 1, 256, 512),
             "compile.cpu_simdlen",

@@ -2,13 +2,64 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
+import typing
 from collections.abc import Mapping
+from enum import StrEnum
 from typing import Any
 
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field, the value and what is allowed."""
+
+
+class Choice(StrEnum):
+    """A closed set of string choices, the type of a config field that takes one of them.
+
+    A field typed with a ``Choice`` is checked by OmegaConf when the config is composed: a value
+    that is not one of its members fails there, naming the field and the allowed values. Each
+    member's name equals its value, the string YAML and the command line spell (OmegaConf looks
+    members up by name), and a member *is* that string: it compares, hashes, formats and dumps
+    (YAML, JSON) as the plain string, so ``cfg.env.observation == "paper"`` holds and the resolved
+    config, hence every run key of the results store, is unchanged. ``repr`` is the string's too,
+    so messages that quote a value read as before.
+    """
+
+    def __repr__(self) -> str:
+        return repr(self.value)
+
+    @classmethod
+    def spelled(cls) -> str:
+        """The allowed values as a message spells them: ``'a', 'b' or 'c'``."""
+        values = [repr(member.value) for member in cls]
+        return values[0] if len(values) == 1 else f"{', '.join(values[:-1])} or {values[-1]}"
+
+
+@functools.cache
+def _choice_fields(schema: type) -> dict[str, type[Choice]]:
+    hints = typing.get_type_hints(schema)
+    return {
+        item.name: hints[item.name]
+        for item in dataclasses.fields(schema)
+        if isinstance(hints[item.name], type) and issubclass(hints[item.name], Choice)
+    }
+
+
+def convert_choices(config: Any, prefix: str) -> None:
+    """Give each :class:`Choice` field of the dataclass ``config`` its member.
+
+    OmegaConf has already converted (and checked) the fields of a composed config; this covers a
+    schema built in Python (``EnvConfig(observation="paper")``), whose plain strings it turns into
+    members, refusing one that is none with the composed config's allowed values.
+    """
+    for name, choice in _choice_fields(type(config)).items():
+        value = getattr(config, name)
+        try:
+            setattr(config, name, choice(value))
+        except ValueError:
+            raise ConfigError(f"{prefix}.{name}={value!r} is invalid: must be {choice.spelled()}") from None
 
 
 def first_line(error: BaseException) -> str:

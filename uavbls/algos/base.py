@@ -158,7 +158,7 @@ class Algorithm(ABC):
         inductor_config.fallback_random = settings.fallback_random
         if self.device.type == "cpu":
             inductor_config.cpp.simdlen = settings.cpu_simdlen
-        compiled = torch.compile(fn, mode=settings.mode)
+        compiled = torch.compile(fn, mode=settings.mode.value)
         if self.device.type != "cuda" or settings.mode not in ("reduce-overhead", "max-autotune"):
             return compiled
 

@@ -15,7 +15,14 @@ from torchrl.objectives import SACLoss
 
 from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig, adam
 from uavbls.models.networks import make_q_network, make_stochastic_actor
-from uavbls.validation import require
+from uavbls.validation import Choice, convert_choices, require
+
+
+class LossFunction(Choice):
+    """``algo.loss_function``: the critic's regression loss (TorchRL's ``loss_function``)."""
+
+    l2 = "l2"
+    smooth_l1 = "smooth_l1"
 
 
 @dataclass
@@ -26,19 +33,14 @@ class SacConfig(OffPolicyConfig):
     alpha_init: float = 1.0  # initial entropy temperature α
     target_entropy: str = "auto"  # "auto" = −dim(A), or a number as a string, e.g. "-1.5"
     num_qvalue_nets: int = 2  # clipped double-Q
-    loss_function: str = "l2"  # critic regression loss: "l2" | "smooth_l1"
+    loss_function: LossFunction = LossFunction.l2  # critic regression loss: "l2" | "smooth_l1"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        convert_choices(self, "algo")
         require(self.lr_alpha > 0, "algo.lr_alpha", self.lr_alpha, "must be > 0")
         require(self.alpha_init > 0, "algo.alpha_init", self.alpha_init, "must be > 0")
         require(self.num_qvalue_nets >= 1, "algo.num_qvalue_nets", self.num_qvalue_nets, "must be an integer >= 1")
-        require(
-            self.loss_function in ("l2", "smooth_l1"),
-            "algo.loss_function",
-            self.loss_function,
-            "must be 'l2' or 'smooth_l1'",
-        )
         self.parsed_target_entropy()  # refuses a value that is neither "auto" nor a number
 
     def parsed_target_entropy(self) -> float | str:
@@ -84,7 +86,7 @@ class Sac(OffPolicyAlgorithm):
             self.actor,
             critic,
             num_qvalue_nets=algo.num_qvalue_nets,
-            loss_function=algo.loss_function,
+            loss_function=algo.loss_function.value,
             **self.temperature_kwargs(),
         )
 

@@ -18,8 +18,9 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
 from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig, adam
+from uavbls.algos.sac import LossFunction
 from uavbls.models.networks import make_deterministic_actor, make_q_network
-from uavbls.validation import require
+from uavbls.validation import convert_choices, require
 
 
 @dataclass
@@ -31,19 +32,14 @@ class Td3Config(OffPolicyConfig):
     noise_clip: float = 0.5  # clip of the smoothing noise
     policy_delay: int = 2  # critic updates per actor (and target) update
     num_qvalue_nets: int = 2
-    loss_function: str = "l2"
+    loss_function: LossFunction = LossFunction.l2  # critic regression loss: "l2" | "smooth_l1"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        convert_choices(self, "algo")
         for name in ("exploration_noise", "policy_noise", "noise_clip"):
             require(getattr(self, name) >= 0, f"algo.{name}", getattr(self, name), "must be >= 0")
         require(self.policy_delay >= 1, "algo.policy_delay", self.policy_delay, "must be an integer >= 1")
-        require(
-            self.loss_function in ("l2", "smooth_l1"),
-            "algo.loss_function",
-            self.loss_function,
-            "must be 'l2' or 'smooth_l1'",
-        )
 
 
 class Td3(OffPolicyAlgorithm):
@@ -69,7 +65,7 @@ class Td3(OffPolicyAlgorithm):
             num_qvalue_nets=algo.num_qvalue_nets,
             policy_noise=algo.policy_noise,
             noise_clip=algo.noise_clip,
-            loss_function=algo.loss_function,
+            loss_function=algo.loss_function.value,
         )
         self.loss_module.make_value_estimator(gamma=algo.gamma)
         self.value_loss = self.compiled(self.loss_module.value_loss)

@@ -4,6 +4,8 @@
 Each group is a dataclass; Hydra stores them in its ConfigStore (``uavbls.config``), so a
 misspelled key or a wrongly typed value fails when the config is composed, and
 ``__post_init__`` rejects out-of-range or inconsistent values with a message naming the field.
+A field with a closed set of string choices is typed with a :class:`~uavbls.validation.Choice`
+enum, so a value outside it fails at composition too.
 """
 
 from __future__ import annotations
@@ -12,9 +14,48 @@ import math
 from dataclasses import dataclass, field
 
 from uavbls import physics
-from uavbls.validation import ConfigError, require, require_positive
+from uavbls.validation import Choice, ConfigError, convert_choices, require, require_positive
 
-__all__ = ["ConfigError", "EnvConfig"]
+__all__ = ["Access", "ConfigError", "EnvConfig", "Fading", "FairnessOver", "Layout", "Observation"]
+
+
+class Access(Choice):
+    """``env.channel.access``: the multiple-access scheme, a key of ``physics.ACCESS_SCHEMES``."""
+
+    ofdma = "ofdma"
+    tdma = "tdma"
+    noma = "noma"
+
+
+class Fading(Choice):
+    """``env.channel.fading``."""
+
+    expected = "expected"
+    sampled = "sampled"
+
+
+class FairnessOver(Choice):
+    """``env.reward.fairness_over``."""
+
+    energy = "energy"
+    data = "data"
+
+
+class Layout(Choice):
+    """``env.layout``."""
+
+    fixed = "fixed"
+    resample = "resample"
+
+
+class Observation(Choice):
+    """``env.observation``."""
+
+    paper = "paper"
+    rich = "rich"
+
+
+assert set(Access) == set(physics.ACCESS_SCHEMES), "Access must name every scheme of physics.ACCESS_SCHEMES"
 
 
 @dataclass
@@ -213,14 +254,15 @@ class ChannelConfig:
     # Multiple access among the served sensors (docs/model.md §1): "ofdma" (equal sub-bands, noise
     # per sub-band), "tdma" (equal time shares of the whole band; also the paper's literal eq. 6,
     # which keeps the full-band noise on each sub-band), "noma" (whole band, SIC by channel gain).
-    access: str = "ofdma"
+    access: Access = Access.ofdma
     rate_threshold_bps: float = 1e5  # R_th (C6)
     # "expected": E|h|² of eq. 5 (the paper's model); "sampled": per-slot LoS draw with P_LoS plus
     # Rician(K) small-scale fading for LoS and Rayleigh for NLoS.
-    fading: str = "expected"
+    fading: Fading = Fading.expected
     rician_K_dB: float = 10.0  # K-factor of the LoS Rician fading, used when fading="sampled"
 
     def __post_init__(self) -> None:
+        convert_choices(self, "env.channel")
         require_positive(
             "env.channel",
             los_C=self.los_C,
@@ -230,15 +272,6 @@ class ChannelConfig:
         )
         require(0 < self.nlos_kappa <= 1, "env.channel.nlos_kappa", self.nlos_kappa, "must lie in (0, 1]")
         require(self.rate_threshold_bps >= 0, "env.channel.rate_threshold_bps", self.rate_threshold_bps, "must be >= 0")
-        require(
-            self.fading in ("expected", "sampled"), "env.channel.fading", self.fading, "must be 'expected' or 'sampled'"
-        )
-        require(
-            self.access in physics.ACCESS_SCHEMES,
-            "env.channel.access",
-            self.access,
-            f"must be one of {sorted(physics.ACCESS_SCHEMES)}",
-        )
 
     @property
     def beta0(self) -> float:
@@ -282,9 +315,11 @@ class RewardConfig:
     energy_ref_J: float | None = None  # E_ref; None = one slot of hovering, P(0) t_d, of the configured UAV (168.48 J)
     data_ref_bits: float = 1e6  # D_ref
     out_of_area_penalty: float = -1.0  # r^P for an action that would leave the area
-    fairness_over: str = "energy"  # "energy" (the paper's eq. 7) or "data" (cumulative collected bits)
+    # "energy": the harvested energy (the paper's eq. 7); "data": the cumulative collected bits
+    fairness_over: FairnessOver = FairnessOver.energy
 
     def __post_init__(self) -> None:
+        convert_choices(self, "env.reward")
         for name in ("alpha", "beta", "gamma"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0, f"env.reward.{name}", value, "must be a finite number >= 0")
@@ -297,12 +332,6 @@ class RewardConfig:
             self.out_of_area_penalty,
             "must be <= 0 (a penalty)",
         )
-        require(
-            self.fairness_over in ("energy", "data"),
-            "env.reward.fairness_over",
-            self.fairness_over,
-            "must be 'energy' or 'data'",
-        )
 
 
 @dataclass
@@ -314,7 +343,7 @@ class EnvConfig:
     horizon_slots: int = 200  # T; the episode truncates after T slots
     # "fixed": one layout drawn from layout_seed for the env's lifetime; "resample": a new uniform
     # layout for every episode of every batch row.
-    layout: str = "fixed"
+    layout: Layout = Layout.fixed
     layout_seed: int = 0  # seed of the fixed layout, separate from the episode seed so that
     # evaluation on held-out seeds keeps the sensor map and varies only the traffic and fading
     sensor_positions_m: list[list[float]] | None = None  # explicit [[x, y], ...]; overrides layout
@@ -322,7 +351,7 @@ class EnvConfig:
     # (docs/model.md §3.1). The default because the paper's state ("paper": UAV, sensor positions,
     # flags) omits what the reward's fairness term is computed from, so it is not Markov, and with
     # "rich" SAC-PP, PPO and TD3 learned far more in the same time (docs/algorithms.md).
-    observation: str = "rich"
+    observation: Observation = Observation.rich
     area: AreaConfig = field(default_factory=AreaConfig)
     uav: UavConfig = field(default_factory=UavConfig)
     wpt: WptConfig = field(default_factory=WptConfig)
@@ -331,11 +360,10 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
+        convert_choices(self, "env")
         require(self.n_sensors >= 1, "env.n_sensors", self.n_sensors, "must be an integer >= 1")
         require_positive("env", slot_s=self.slot_s)
         require(self.horizon_slots >= 1, "env.horizon_slots", self.horizon_slots, "must be an integer >= 1")
-        require(self.layout in ("fixed", "resample"), "env.layout", self.layout, "must be 'fixed' or 'resample'")
-        require(self.observation in ("paper", "rich"), "env.observation", self.observation, "must be 'paper' or 'rich'")
         if self.sensor_positions_m is not None:
             positions = self.sensor_positions_m
             require(
