@@ -1,4 +1,4 @@
-"""Reproduce the paper's Fig. 2: ``python -m experiments.paper_fig2 profile=converged|quick|full|tiny``.
+"""Reproduce the paper's Fig. 2: ``python -m experiments.paper_fig2 profile=converged|held_out|readme|quick|full|tiny``.
 
 The pipeline, top to bottom (config: ``conf/fig2/paper_fig2.yaml`` and ``conf/fig2/profile/``):
 

@@ -1,4 +1,4 @@
-# `python -m experiments.paper_fig2 profile=converged|quick|full|tiny`: the paper's Fig. 2 regenerated.
+# `python -m experiments.paper_fig2 profile=converged|held_out|readme|quick|full|tiny`: the paper's Fig. 2 regenerated.
 # Every field is documented in its schema, experiments/paper_fig2.py: Fig2Config; a profile
 # (conf/fig2/profile/) sets the budget, and any field can be overridden on the command line.
 defaults:
