@@ -8,7 +8,7 @@ from conftest import tiny_overrides
 from tensordict import TensorDict
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, RandomSampler
 
-from uavbls.algos import ALGORITHMS, OffPolicyAlgorithm
+from uavbls.algos import ALGORITHMS
 from uavbls.algos.base import TRANSITION_KEYS
 from uavbls.builders import make_agent, make_collector, make_env, resolve_choices
 from uavbls.config import to_config
@@ -68,7 +68,7 @@ def test_ppo_learn_is_epochs_of_its_public_gradient_step(compose_config):
 
 def test_sac_pp_uses_prioritized_replay_with_importance_weights(compose_config):
     config, choices, env, agent = build(compose_config, "sac_pp")
-    assert isinstance(agent, OffPolicyAlgorithm)
+    assert agent.uses_replay
     assert choices.replay == "prioritized" and isinstance(agent.buffer.sampler, PrioritizedSampler)
     collect(config, env, agent, batches=4)
     sample = agent.buffer.sample()
@@ -170,15 +170,15 @@ def test_compiled_update_matches_eager(compose_config, algo):
     collector = make_collector(config, env, eager, torch.device("cpu"))
     batch = next(iter(collector))
     collector.shutdown()
-    if isinstance(eager, OffPolicyAlgorithm):
+    if eager.uses_replay:
         eager.buffer.extend(batch.select(*TRANSITION_KEYS).reshape(-1))
         batch = eager.buffer.sample()  # SAC-PP's carries the importance weights
     for agent in agents:
         torch.manual_seed(1)
-        if isinstance(agent, OffPolicyAlgorithm):
+        if agent.uses_replay:
             for _ in range(2):  # TD3 steps its actor every second update
                 agent.update(batch.clone())
-                agent._after_update()
+                agent.after_update()
         else:
             agent.learn(batch.clone())
     for a, b in zip(eager.actor.parameters(), compiled.actor.parameters(), strict=True):

@@ -209,6 +209,24 @@ def test_a_folder_holding_a_run_is_refused_unless_overwritten(tmp_path):
     assert OmegaConf.load(run_dir / "config.yaml").seed == 1
 
 
+@pytest.mark.parametrize(
+    ("edit", "named"),
+    [(("observation: rich", "observation: image"), "image"), (("n_sensors: 4", "n_sensors: four"), "four")],
+)
+def test_a_hand_edited_config_of_a_run_is_one_clear_error(compose_config, tmp_path, edit, named):
+    """resume= and evaluate read a run's config.yaml back through the schemas: a value they
+    refuse (a choice outside its enum, a wrong type) is one ConfigError naming the file."""
+    from uavbls.builders import load_run_config
+    from uavbls.validation import ConfigError
+
+    cfg = compose_config([*tiny_overrides("sac"), "env.observation=rich"])
+    text = OmegaConf.to_yaml(cfg)
+    assert edit[0] in text
+    (tmp_path / "config.yaml").write_text(text.replace(*edit))
+    with pytest.raises(ConfigError, match=rf"config.yaml does not fit the config schemas: .*{named}"):
+        load_run_config(tmp_path)
+
+
 def without_write_permission() -> list[str]:
     """A command prefix under which root too obeys file permissions (setpriv drops its override)."""
     if os.geteuid() != 0:

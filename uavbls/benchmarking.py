@@ -84,7 +84,6 @@ def agent_with_filled_buffer(
     """(config, env, agent) of ``overrides``, seeded, with a random rollout of ``n_envs`` envs
     stored in the agent's buffer: by default enough distinct transitions for two batches. The
     set-up every update benchmark starts from."""
-    from uavbls.algos import OffPolicyAlgorithm
     from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
 
     device = torch.device(device)
@@ -95,7 +94,7 @@ def agent_with_filled_buffer(
     choices = resolve_choices(config)
     env = make_env(config, choices, batch_size=n_envs, device=device, seed=0)
     agent = make_agent(config, choices, env, device)
-    if not isinstance(agent, OffPolicyAlgorithm):
+    if not agent.uses_replay:
         raise ValueError(f"algo={config.algo.name} has no replay buffer to fill")
     if steps is None:
         steps = max(8, -(-2 * getattr(config.algo, "batch_size", n_envs) // n_envs))

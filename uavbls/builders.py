@@ -13,14 +13,15 @@ from pathlib import Path
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, RewardSum, TransformedEnv
 
-from uavbls.algos import Algorithm, OffPolicyAlgorithm, get_algorithm
+from uavbls.algos import Algorithm, get_algorithm
 from uavbls.config import Config
 from uavbls.envs import ObservationLayout, UavBlsEnv, unwrap
-from uavbls.models.networks import history_length
-from uavbls.validation import ConfigError
+from uavbls.models.networks import history_length, observation_width
+from uavbls.validation import ConfigError, first_line
 
 ACTION_DIM = 3  # (a^x, a^y, P_w), the env's action (eq. 10)
 
@@ -34,8 +35,11 @@ def load_run_config(run_dir: Path) -> DictConfig:
         )
     saved = OmegaConf.load(path)
     schema = OmegaConf.structured(Config)
-    schema.algo = OmegaConf.structured(get_algorithm(str(saved.algo.name)).config_class)
-    merged = OmegaConf.merge(schema, saved)
+    try:
+        schema.algo = OmegaConf.structured(get_algorithm(str(saved.algo.name)).config_class)
+        merged = OmegaConf.merge(schema, saved)
+    except (OmegaConfBaseException, ValueError) as error:  # a hand-edited value the schemas refuse
+        raise ConfigError(f"{path} does not fit the config schemas: {first_line(error)}") from None
     assert isinstance(merged, DictConfig)
     return merged
 
@@ -92,23 +96,20 @@ def make_env(config: Config, choices: Choices, *, batch_size: int, device: torch
 
 
 def make_agent(config: Config, choices: Choices, env: TransformedEnv, device: torch.device) -> Algorithm:
-    layout = unwrap(env).layout
-    if issubclass(choices.algorithm, OffPolicyAlgorithm):
-        return choices.algorithm(config, env, layout, choices.actor, choices.replay, device)
-    return choices.algorithm(config, env, layout, choices.actor, device)
+    return choices.algorithm(config, env, unwrap(env).layout, choices.actor, choices.replay, device)
 
 
-def observation_width(config: Config, choices: Choices) -> int:
+def network_input_width(config: Config, choices: Choices) -> int:
     """Width of the observation the networks and the buffer see (frames stacked), from the config alone."""
     layout = ObservationLayout(config.env.n_sensors, rich=config.env.observation == "rich")
-    return layout.size * history_length(config.model, choices.actor)
+    return observation_width(layout, config.model, choices.actor)
 
 
 def transition_bytes(config: Config, choices: Choices) -> int:
     """Bytes one stored transition takes: observation and next observation (as the networks see
     them, frames stacked), action, reward, done flags, the buffer's index and, with n-step
     returns, the steps to the bootstrap."""
-    return 4 * (2 * observation_width(config, choices) + ACTION_DIM + 1) + 2 + 8 + 8
+    return 4 * (2 * network_input_width(config, choices) + ACTION_DIM + 1) + 2 + 8 + 8
 
 
 def available_memory_bytes(device: torch.device) -> int | None:
@@ -130,7 +131,7 @@ def estimate_memory_bytes(config: Config, choices: Choices) -> dict[str, int]:
     env state, the replay storage (allocated whole at the first write), one collected batch, the
     evaluation rollout (every slot of every episode) and the networks' input layers."""
     per_transition = transition_bytes(config, choices)
-    observation = observation_width(config, choices)
+    observation = network_input_width(config, choices)
     per_sensor_metrics = 4 * 4 * config.env.n_sensors
     eval_slot = 4 * 2 * observation + per_sensor_metrics * 2 + 128
     model = config.model

@@ -1,31 +1,34 @@
-"""What every algorithm shares: its config fields, the off-policy learning step and checkpoints.
+"""What every algorithm shares: its config fields, the one optimiser step, the off-policy
+learning step and checkpoints.
 
-An algorithm turns collected batches into parameter updates through :meth:`Algorithm.learn`; the
-training loop in ``uavbls.train`` is the same for all of them. Off-policy algorithms store the
-batch in a replay buffer and run ``utd_ratio`` gradient updates per collected frame; subclasses
-only say how to build their networks and loss and how one update uses the loss terms.
+The contract: an algorithm supplies its networks, policies and loss (:meth:`Algorithm.build`),
+its parameter groups (:meth:`Algorithm.param_groups`, one Adam each) and how it learns from a
+collected batch; the base builds the optimisers and does every optimiser step
+(:meth:`Algorithm.optimize`). Off-policy algorithms store the batch in a replay buffer and run
+``utd_ratio`` gradient updates per collected frame, each saying only how one update combines its
+loss terms (:meth:`OffPolicyAlgorithm.update`). The training loop in ``uavbls.train`` is the same
+for all of them; whether an algorithm replays is its ``uses_replay``.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.envs import EnvBase, MultiStepTransform
+from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule, SoftUpdate
 
+from uavbls.compiling import compile_loss
 from uavbls.models.networks import ObservationLayout
-from uavbls.models.performer import redraw_favor_features
-from uavbls.replay import make_replay_buffer, mean_priority
-from uavbls.validation import ConfigError, require
+from uavbls.models.performer import FeatureRedraw
+from uavbls.replay import NStepReturns, annealed_beta, make_replay_buffer, mean_priority
+from uavbls.validation import require
 
 if TYPE_CHECKING:
     from uavbls.config import Config
@@ -82,12 +85,6 @@ class OffPolicyConfig(AlgoConfig):
         require(self.n_step >= 1, "algo.n_step", self.n_step, "must be an integer >= 1")
 
 
-def cpp_compiler() -> str | None:
-    """The C++ compiler inductor would use on CPU: $CXX, else the first of g++, c++, clang++ on PATH."""
-    candidates = [os.environ["CXX"]] if os.environ.get("CXX") else ["g++", "c++", "clang++"]
-    return next((path for path in map(shutil.which, candidates) if path), None)
-
-
 def adam(params, lr: float) -> torch.optim.Optimizer:
     """Adam with PyTorch's fused kernel: one call updates every parameter (measured 5–12% faster
     SAC updates on CPU than the per-tensor loop, experiments/profile_update.py)."""
@@ -101,29 +98,75 @@ class Algorithm(ABC):
     config_class: ClassVar[type[AlgoConfig]]
     default_actor: ClassVar[str] = "mlp"
     default_replay: ClassVar[str] = "uniform"
-    uses_replay: ClassVar[bool] = True
+    uses_replay: ClassVar[bool] = True  # stores transitions in a replay buffer (``self.buffer``)
 
+    actor: nn.Module  # the policy network (its FAVOR+ features get redrawn)
     collector_policy: TensorDictModule  # explores
     eval_policy: TensorDictModule  # run under ExplorationType.DETERMINISTIC
-    actor: nn.Module  # the network whose FAVOR+ features get redrawn
+    loss_module: LossModule
 
-    def __init__(self, config: Config, env: EnvBase, layout: ObservationLayout, actor_kind: str, device: torch.device):
+    def __init__(
+        self,
+        config: Config,
+        env: EnvBase,
+        layout: ObservationLayout,
+        actor_kind: str,
+        replay_kind: str,
+        device: torch.device,
+    ):
         self.config = config
         self.algo = config.algo
         self.device = device
         self.layout = layout
         self.actor_kind = actor_kind
+        self.replay_kind = replay_kind  # "none" for an algorithm that does not replay
         self.action_spec = env.action_spec_unbatched.to(device)
         self.frames = 0
         self.updates = 0
+        self.build()
+        self.optimizers = {name: adam(params, lr=lr) for name, (params, lr) in self.param_groups().items()}
+        redraw_every = config.model.redraw_every
+        self.feature_redraw = FeatureRedraw(self.actor, redraw_every) if actor_kind == "performer" else None
+
+    @abstractmethod
+    def build(self) -> None:
+        """Set ``actor``, ``collector_policy``, ``eval_policy`` and ``loss_module``."""
+
+    @abstractmethod
+    def param_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
+        """The parameters each optimiser steps and its learning rate, by name."""
 
     @abstractmethod
     def learn(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """Use one collected batch (shape [B, T]); return metrics as 0-d tensors (no host sync)."""
 
-    @abstractmethod
+    def compile_loss(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` under ``torch.compile`` when ``compile.enabled`` (``uavbls.compiling``)."""
+        return compile_loss(fn, self.config.compile, self.device)
+
+    def optimize(self, loss: torch.Tensor, *groups: str) -> None:
+        """The one optimiser step: zero the gradients of the named parameter groups (all when
+        none is named), backpropagate ``loss``, clip their global gradient norm to
+        ``algo.max_grad_norm`` when it is set, and step their optimisers."""
+        optimizers = [self.optimizers[name] for name in groups] if groups else list(self.optimizers.values())
+        for optimizer in optimizers:
+            optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.algo.max_grad_norm is not None:
+            parameters = [p for optimizer in optimizers for group in optimizer.param_groups for p in group["params"]]
+            torch.nn.utils.clip_grad_norm_(parameters, self.algo.max_grad_norm)
+        for optimizer in optimizers:
+            optimizer.step()
+
+    def after_update(self) -> None:
+        """Count a gradient update (and redraw the FAVOR+ features when their schedule says so)."""
+        self.updates += 1
+        if self.feature_redraw is not None:
+            self.feature_redraw.after_update(self.updates)
+
     def modules(self) -> dict[str, Any]:
         """Everything with a state_dict that a checkpoint must hold."""
+        return {"loss_module": self.loss_module, **{f"optimizer_{name}": opt for name, opt in self.optimizers.items()}}
 
     def state_dict(self) -> dict[str, Any]:
         state = {name: module.state_dict() for name, module in self.modules().items()}
@@ -136,59 +179,10 @@ class Algorithm(ABC):
         self.frames = int(state["counters"]["frames"])
         self.updates = int(state["counters"]["updates"])
 
-    def compiled(self, fn: Callable[..., Any]) -> Callable[..., Any]:
-        """``fn`` under ``torch.compile`` when ``compile.enabled``, else ``fn`` itself.
-
-        Only loss computations go through here: their backward is compiled with them, while the
-        optimizer steps and the collector's and evaluation's policy calls stay eager (they recompile
-        on every change of batch shape or grad mode and gain little).
-        """
-        settings = self.config.compile
-        if not settings.enabled:
-            return fn
-        if self.device.type == "cpu" and not cpp_compiler():
-            raise ConfigError(
-                "compile.enabled=true is invalid here: on CPU torch.compile's inductor needs a C++ compiler, "
-                "and none was found (CXX, g++, c++, clang++); install one or set compile.enabled=false"
-            )
-        import torch._inductor.config as inductor_config
-
-        # Process-wide settings, read when a call compiles (the backward's at its first backward):
-        # set from this agent's config each time, so the agent built last decides.
-        inductor_config.fallback_random = settings.fallback_random
-        if self.device.type == "cpu":
-            inductor_config.cpp.simdlen = settings.cpu_simdlen
-        compiled = torch.compile(fn, mode=settings.mode.value)
-        if self.device.type != "cuda" or settings.mode not in ("reduce-overhead", "max-autotune"):
-            return compiled
-
-        def new_step(*args: Any, **kwargs: Any) -> Any:
-            # CUDA graphs replay into the memory of their previous outputs: each call starts a new
-            # step, whose outputs may overwrite the last update's (already consumed) ones.
-            torch.compiler.cudagraph_mark_step_begin()
-            return compiled(*args, **kwargs)
-
-        return new_step
-
-    def _after_update(self) -> None:
-        self.updates += 1
-        redraw_every = self.config.model.redraw_every
-        if self.actor_kind == "performer" and redraw_every and self.updates % redraw_every == 0:
-            redraw_favor_features(self.actor)  # in place: the collector's policy is this very module
-
-    def _clip_and_step(self, optimizers: list[torch.optim.Optimizer]) -> None:
-        """Clip the gradient norm of the optimizers' parameters (when configured), then step them."""
-        if self.algo.max_grad_norm is not None:
-            parameters = [p for optimizer in optimizers for group in optimizer.param_groups for p in group["params"]]
-            torch.nn.utils.clip_grad_norm_(parameters, self.algo.max_grad_norm)
-        for optimizer in optimizers:
-            optimizer.step()
-
 
 class OffPolicyAlgorithm(Algorithm):
     """Replay buffer → loss → optimizers → target update → priority update."""
 
-    loss_module: LossModule
     target_updater: SoftUpdate
 
     def __init__(
@@ -200,59 +194,37 @@ class OffPolicyAlgorithm(Algorithm):
         replay_kind: str,
         device: torch.device,
     ):
-        super().__init__(config, env, layout, actor_kind, device)
-        self.replay_kind = replay_kind
-        self.build()
+        super().__init__(config, env, layout, actor_kind, replay_kind, device)
         self.target_updater = SoftUpdate(self.loss_module, tau=self.algo.tau)
         self.buffer = make_replay_buffer(config.replay, replay_kind, batch_size=self.algo.batch_size, device=device)
-        self.optimizers = self.make_optimizers()
-        # n-step windows span collected batches: the transform holds each env's last n steps back
-        # until their future is known, so the buffer lags the collector by n steps per env.
-        self.n_step = MultiStepTransform(self.algo.n_step, self.algo.gamma) if self.algo.n_step > 1 else None
+        # n-step windows span collected batches: each env's last n steps are held back until
+        # their future is known, so the buffer lags the collector by n steps per env.
+        self.n_step = NStepReturns(self.algo.n_step, self.algo.gamma) if self.algo.n_step > 1 else None
         self.stored = 0  # transitions written to the buffer (frames minus what n-step holds back)
-
-    @abstractmethod
-    def build(self) -> None:
-        """Set ``actor``, ``collector_policy``, ``eval_policy`` and ``loss_module``."""
-
-    @abstractmethod
-    def make_optimizers(self) -> dict[str, torch.optim.Optimizer]: ...
 
     @abstractmethod
     def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
         """One gradient update on a sampled batch; must leave ``td_error`` in ``sample``."""
 
-    def modules(self) -> dict[str, Any]:
-        return {"loss_module": self.loss_module, **{f"optimizer_{name}": opt for name, opt in self.optimizers.items()}}
-
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
         state["counters"]["stored"] = self.stored
-        # The steps the n-step transform holds back belong to the buffer's future: a resumed run
-        # must get them back (TorchRL keeps them in the transform's ``_buffer``).
-        held = getattr(self.n_step, "_buffer", None)
-        state["n_step_held"] = held.to_dict() if held is not None else None
+        # The steps the n-step window holds back belong to the buffer's future: a resumed run
+        # must get them back.
+        state["n_step_held"] = self.n_step.state_dict() if self.n_step is not None else None
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.stored = int(state["counters"].get("stored", self.frames))
-        if self.n_step is not None and state.get("n_step_held") is not None:
-            held = state["n_step_held"]
-            batch = next(iter(v for v in held.values() if isinstance(v, torch.Tensor))).shape[:2]
-            self.n_step._buffer = TensorDict(held, batch_size=batch, device=self.device)
-
-    def per_beta(self) -> float:
-        """PER β annealed linearly from beta_init to beta_final over the run's frames."""
-        replay = self.config.replay
-        progress = min(1.0, self.frames / self.config.train.total_frames)
-        return replay.beta_init + progress * (replay.beta_final - replay.beta_init)
+        if self.n_step is not None:
+            self.n_step.load_state_dict(state.get("n_step_held"), self.device)
 
     def store(self, batch: TensorDictBase) -> None:
         """Add a collected (B, T) batch to the replay buffer (through the n-step transform) and count its frames."""
         transitions = batch.select(*TRANSITION_KEYS)
         if self.n_step is not None:  # (B, T) in, (B, T') out: n-step rewards and steps_to_next_obs
-            transitions = self.n_step.inv(transitions)
+            transitions = self.n_step(transitions)
             transitions = None if transitions is None else transitions.select(*TRANSITION_KEYS, "steps_to_next_obs")
         if transitions is not None and transitions.numel():
             self.buffer.extend(transitions.reshape(-1))
@@ -271,7 +243,7 @@ class OffPolicyAlgorithm(Algorithm):
             sample.set("td_error", torch.where(torch.isfinite(td_error), td_error, torch.zeros_like(td_error)))
             self.buffer.update_tensordict_priority(sample)
         metrics["td_error"] = td_error.mean()
-        self._after_update()
+        self.after_update()
         return metrics
 
     def train(self, gradient_steps: int) -> dict[str, torch.Tensor]:
@@ -279,7 +251,7 @@ class OffPolicyAlgorithm(Algorithm):
         metric averaged over the steps that reported it, as device tensors (no host sync)."""
         prioritized = self.replay_kind == "prioritized"
         if prioritized:
-            self.buffer.sampler.beta = self.per_beta()
+            self.buffer.sampler.beta = annealed_beta(self.config.replay, self.frames, self.config.train.total_frames)
         totals: dict[str, torch.Tensor] = {}
         counts: dict[str, int] = {}
         for _ in range(gradient_steps):

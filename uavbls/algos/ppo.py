@@ -8,18 +8,16 @@ critic coefficient 0.25, gradient-norm clip 0.5.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from uavbls.algos.base import AlgoConfig, Algorithm, adam
-from uavbls.config import Config
-from uavbls.models.networks import ObservationLayout, make_stochastic_actor, make_value_network
+from uavbls.algos.base import AlgoConfig, Algorithm
+from uavbls.models.networks import make_stochastic_actor, make_value_network
 from uavbls.validation import require
 
 
@@ -64,14 +62,13 @@ class Ppo(Algorithm):
     config_class = PpoConfig
     uses_replay = False
 
-    def __init__(self, config: Config, env: EnvBase, layout: ObservationLayout, actor_kind: str, device: torch.device):
-        super().__init__(config, env, layout, actor_kind, device)
-        algo, model = self.algo, config.model
-        self.actor = make_stochastic_actor(layout, self.action_spec, model, actor_kind).to(device)
+    def build(self) -> None:
+        algo, model = self.algo, self.config.model
+        self.actor = make_stochastic_actor(self.layout, self.action_spec, model, self.actor_kind).to(self.device)
         self.collector_policy = self.eval_policy = self.actor
-        critic = make_value_network(layout, model, actor_kind).to(device)
+        critic = make_value_network(self.layout, model, self.actor_kind).to(self.device)
         self.advantage = GAE(
-            gamma=algo.gamma, lmbda=algo.gae_lambda, value_network=critic, average_gae=False, device=device
+            gamma=algo.gamma, lmbda=algo.gae_lambda, value_network=critic, average_gae=False, device=self.device
         )
         self.loss_module = ClipPPOLoss(
             self.actor,
@@ -83,21 +80,17 @@ class Ppo(Algorithm):
             loss_critic_type="l2",
             normalize_advantage=algo.normalize_advantage,
         )
-        self.optimizer = adam(self.loss_module.parameters(), lr=algo.lr)
-        self.compute_losses = self.compiled(self.loss_module)
+        self.compute_losses = self.compile_loss(self.loss_module)
 
-    def modules(self) -> dict[str, Any]:
-        return {"loss_module": self.loss_module, "optimizer": self.optimizer}
+    def param_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
+        return {"policy": (self.loss_module.parameters(), self.algo.lr)}  # actor and critic, one Adam
 
     def gradient_step(self, minibatch: TensorDictBase) -> dict[str, torch.Tensor]:
         """One clipped-surrogate update on ``minibatch`` (its advantages already computed): the
         counterpart of the off-policy ``gradient_step``."""
         losses = self.compute_losses(minibatch)
-        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
-        self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        self._clip_and_step([self.optimizer])
-        self._after_update()
+        self.optimize(sum(value for key, value in losses.items() if key.startswith("loss_")))
+        self.after_update()
         return {key: losses[key].detach().float().mean() for key in LOGGED_LOSSES if key in losses.keys()}
 
     def learn(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -108,7 +101,7 @@ class Ppo(Algorithm):
             self.advantage(batch)
         flat = batch.reshape(-1)
         if algo.anneal_lr:
-            for group in self.optimizer.param_groups:
+            for group in self.optimizers["policy"].param_groups:
                 group["lr"] = algo.lr * max(0.0, 1.0 - self.frames / self.config.train.total_frames)
         totals: dict[str, torch.Tensor] = {}
         n_steps = 0

@@ -7,13 +7,14 @@ TorchRL's reference ``sota-implementations/sac/config.yaml``: Adam 3e-4, batch 2
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.objectives import SACLoss
 
-from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig, adam
+from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig
 from uavbls.models.networks import make_q_network, make_stochastic_actor
 from uavbls.validation import Choice, convert_choices, require
 
@@ -66,7 +67,7 @@ class Sac(OffPolicyAlgorithm):
         critic = self.make_critic().to(self.device)
         self.loss_module = self.make_loss(critic)
         self.loss_module.make_value_estimator(gamma=self.algo.gamma)
-        self.compute_losses = self.compiled(self.loss_module)
+        self.compute_losses = self.compile_loss(self.loss_module)
 
     def make_critic(self):
         return make_q_network(self.layout, self.action_spec, self.config.model, self.actor_kind)
@@ -90,22 +91,18 @@ class Sac(OffPolicyAlgorithm):
             **self.temperature_kwargs(),
         )
 
-    def make_optimizers(self) -> dict[str, torch.optim.Optimizer]:
+    def param_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
         loss, algo = self.loss_module, self.algo
         return {
-            "actor": adam(loss.actor_network_params.flatten_keys().values(), lr=algo.lr_actor),
-            "critic": adam(loss.qvalue_network_params.flatten_keys().values(), lr=algo.lr_critic),
-            "alpha": adam([loss.log_alpha], lr=algo.lr_alpha),
+            "actor": (loss.actor_network_params.flatten_keys().values(), algo.lr_actor),
+            "critic": (loss.qvalue_network_params.flatten_keys().values(), algo.lr_critic),
+            "alpha": ([loss.log_alpha], algo.lr_alpha),
         }
 
     def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
         # One backward for all three terms: SACLoss detaches Q in the actor term and the actor in
         # the critic target, so the sum's gradients are each term's own.
         losses = self.compute_losses(sample)
-        total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
-        for optimizer in self.optimizers.values():
-            optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        self._clip_and_step(list(self.optimizers.values()))
+        self.optimize(losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"])
         self.target_updater.step()
         return {key: losses[key].detach() for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")}

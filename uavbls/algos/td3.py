@@ -9,6 +9,7 @@ paper's later version of its code uses the same).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
@@ -17,7 +18,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
-from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig, adam
+from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig
 from uavbls.algos.sac import LossFunction
 from uavbls.models.networks import make_deterministic_actor, make_q_network
 from uavbls.validation import convert_choices, require
@@ -68,29 +69,24 @@ class Td3(OffPolicyAlgorithm):
             loss_function=algo.loss_function.value,
         )
         self.loss_module.make_value_estimator(gamma=algo.gamma)
-        self.value_loss = self.compiled(self.loss_module.value_loss)
-        self.actor_loss = self.compiled(self.loss_module.actor_loss)
+        self.value_loss = self.compile_loss(self.loss_module.value_loss)
+        self.actor_loss = self.compile_loss(self.loss_module.actor_loss)
 
-    def make_optimizers(self) -> dict[str, torch.optim.Optimizer]:
+    def param_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
         loss, algo = self.loss_module, self.algo
         return {
-            "actor": adam(loss.actor_network_params.flatten_keys().values(), lr=algo.lr_actor),
-            "critic": adam(loss.qvalue_network_params.flatten_keys().values(), lr=algo.lr_critic),
+            "actor": (loss.actor_network_params.flatten_keys().values(), algo.lr_actor),
+            "critic": (loss.qvalue_network_params.flatten_keys().values(), algo.lr_critic),
         }
 
     def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
-        critic_opt, actor_opt = self.optimizers["critic"], self.optimizers["actor"]
         loss_q, meta = self.value_loss(sample)
         sample.set("td_error", meta["td_error"].detach().max(0)[0])
-        critic_opt.zero_grad(set_to_none=True)
-        loss_q.backward()
-        self._clip_and_step([critic_opt])
+        self.optimize(loss_q, "critic")
         metrics = {"loss_qvalue": loss_q.detach()}
         if (self.updates + 1) % self.algo.policy_delay == 0:
             loss_actor, _ = self.actor_loss(sample)
-            actor_opt.zero_grad(set_to_none=True)
-            loss_actor.backward()
-            self._clip_and_step([actor_opt])
+            self.optimize(loss_actor, "actor")
             self.target_updater.step()
             metrics["loss_actor"] = loss_actor.detach()
         return metrics

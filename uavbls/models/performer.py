@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 __all__ = [
+    "FeatureRedraw",
     "MultiHeadAttention",
     "PerformerEncoder",
     "favor_attention",
@@ -476,3 +477,17 @@ def redraw_favor_features(module: nn.Module, generator: torch.Generator | None =
             sub.redraw_features(generator)
             count += 1
     return count
+
+
+class FeatureRedraw:
+    """The FAVOR+ redraw schedule (Choromanski et al. 2021, §4.2): every ``every`` gradient
+    updates, redraw the random features of ``module``'s FAVOR+ attentions in place (the
+    collector's policy is that very module); ``every`` = 0 or None never redraws."""
+
+    def __init__(self, module: nn.Module, every: int | None):
+        self.module, self.every = module, every
+
+    def after_update(self, updates: int) -> None:
+        """Called once per gradient update with the count of updates so far."""
+        if self.every and updates % self.every == 0:
+            redraw_favor_features(self.module)
