@@ -1170,7 +1170,7 @@ def store_report(cfg: Fig2Config, overrides: str) -> dict[str, Any] | None:
 
 # ---------------------------------------------------------------------------- docs that cannot drift
 DOC_BLOCK = re.compile(
-    r"(<!-- generated(?: (?P<view>planner))?: python -m experiments\.paper_fig2 (?P<overrides>[^>]*?) -->\n)"
+    r"(<!-- generated(?: (?P<view>planner|headline))?: python -m experiments\.paper_fig2 (?P<overrides>[^>]*?) -->\n)"
     r"(?P<body>.*?)(<!-- end generated -->)",
     re.S,
 )
@@ -1201,6 +1201,31 @@ def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
     return [*lines, ""]
 
 
+def headline(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
+    """One paragraph per learning policy: its mean held-out reward with the interval across seeds,
+    each seed's, and the baselines' and planner's on the same episodes (the README's headline)."""
+    stats, policies = result["stats"], result["policies"]
+    lines = []
+    for p in (p for p in policies if p.kind == "learning"):
+        m = stats["means"][p.id][OBJECTIVE]
+        per_seed = p.scores[OBJECTIVE].mean(axis=1)
+        seeds = ", ".join(f"{score:+.1f}" for score in per_seed)
+        references = [
+            f"{q.label} {stats['means'][q.id][OBJECTIVE]['estimate']:+.1f}"
+            for q in policies
+            if q.kind == "baseline" and q.id in ("tour", "greedy_full", PLANNER)
+        ]
+        planner = stats["means"].get(PLANNER, {}).get(OBJECTIVE, {}).get("estimate")
+        share = f", {100 * m['estimate'] / planner:.0f} % of the planner's" if planner else ""
+        lines.append(
+            f"{p.label} over {len(per_seed)} seeds ({', '.join(str(s) for s in p.seeds)}): **{m['estimate']:+.1f}** "
+            f"[{m['low']:+.1f}, {m['high']:+.1f}] ({100 * cfg.confidence:.0f} % hierarchical bootstrap over seeds and episodes; "
+            f"each seed {seeds}){share}, on {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}) where "
+            f"{', '.join(references)}."
+        )
+    return [*lines, ""]
+
+
 def compose_fig2(overrides: list[str]) -> Fig2Config:
     config = OmegaConf.to_object(compose_config(REPO / "conf" / "fig2", "paper_fig2", overrides))
     assert isinstance(config, Fig2Config)
@@ -1216,7 +1241,8 @@ def render_docs(text: str) -> str:
         cfg = compose_fig2(overrides)
         result = store_report(cfg, " ".join(overrides))
         if result is not None:
-            body = "\n".join((planner_table if match["view"] == "planner" else study_tables)(result, cfg))
+            view = {"planner": planner_table, "headline": headline}.get(match["view"], study_tables)
+            body = "\n".join(view(result, cfg))
         else:
             body = (
                 f"None of this study's {len(cfg.algorithms) * len(cfg.seeds)} runs is in the store yet "

@@ -1,6 +1,6 @@
-"""The docs cannot drift from the results store: the generated blocks of docs/results.md and
-docs/algorithms.md, emptied, are rendered again from the committed records and must come out
-identical."""
+"""The docs cannot drift from the results store: the generated blocks of the README,
+docs/results.md and docs/algorithms.md, emptied, are rendered again from the committed records and
+must come out identical."""
 
 from __future__ import annotations
 
@@ -12,15 +12,21 @@ from conftest import REPO
 sys.path.insert(0, str(REPO))
 from experiments.paper_fig2 import DOC_BLOCK, render_docs
 
+PAPER, RICH = "profile=converged observation=paper", "profile=converged observation=rich"
+BLOCKS = {
+    "README.md": [("headline", "profile=readme")],
+    "docs/results.md": [(None, PAPER), (None, RICH)],
+    "docs/algorithms.md": [("planner", PAPER), ("planner", RICH), ("planner", "profile=held_out")],
+}
 
-@pytest.mark.parametrize("page", ["results.md", "algorithms.md"])
+
+@pytest.mark.parametrize("page", list(BLOCKS))
 def test_generated_blocks_are_rendered_from_the_store_exactly(page):
-    text = (REPO / "docs" / page).read_text()
-    blocks = [m["overrides"] for m in DOC_BLOCK.finditer(text)]
-    assert blocks == ["profile=converged observation=paper", "profile=converged observation=rich"]
+    text = (REPO / page).read_text()
+    assert [(m["view"], m["overrides"]) for m in DOC_BLOCK.finditer(text)] == BLOCKS[page]
     emptied = DOC_BLOCK.sub(lambda m: m[1] + m[5], text)  # nothing of today's tables is left to copy
     assert emptied != text
     assert render_docs(emptied) == text, (
-        f"docs/{page} differs from what the store renders: run python -m experiments.paper_fig2 "
-        f"profile=converged observation=paper report_only=true docs=docs/{page} (and observation=rich)"
+        f"{page} differs from what the store renders: run python -m experiments.paper_fig2 "
+        f"<the block's overrides> report_only=true docs={page} for each block"
     )
