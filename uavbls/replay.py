@@ -39,7 +39,9 @@ def annealed_beta(replay: ReplayConfig, frames: int, total_frames: int) -> float
 
 def mean_priority(buffer: TensorDictPrioritizedReplayBuffer) -> float:
     """Mean stored PER priority (|δ| + ε)^α over the filled buffer: the sum tree's total over
-    ``[0, filled)``, read from the sampler's public ``state_dict``, divided by ``filled``."""
+    ``[0, filled)``, read from the sampler's public ``state_dict``, divided by ``filled``. That
+    copies the trees (O(capacity), once per collected batch): TorchRL has no public reader of
+    the total, and its private tree is not ours to reach into."""
     filled = len(buffer)
     if filled == 0:
         return float("nan")
