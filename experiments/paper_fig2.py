@@ -279,6 +279,10 @@ def baseline_fingerprint() -> str:
     small_planner = {"horizon": 3, "samples": 4, "iterations": 1, "elites": 2}
     scores = {name: evaluate(env, make_baseline(name, env), seed=1)[1] for name in ("tour", "greedy", "sweep")}
     scores["mpc"] = evaluate(env, make_baseline("mpc", env, **small_planner), seed=1)[1]
+    # The paper's density over more slots: float32 rounding of the geometry (e.g. the cover
+    # power's slant distance) shows in a few of its episodes, where the tiny env may not reach.
+    dense = UavBlsEnv(EnvConfig(n_sensors=20, horizon_slots=60, area=AreaConfig()), batch_size=8, seed=0)
+    scores["dense"] = {name: evaluate(dense, make_baseline(name, dense), seed=1)[1] for name in ("greedy", "tour")}
     return digest(scores)
 
 

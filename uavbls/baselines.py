@@ -121,8 +121,7 @@ class BaselinePolicy(TensorDictModuleBase):
         P_min by Friis (eq. 1): P_w = P_min / (P^r at 1 W of the farthest one), in [P_min^U, P_max^U];
         P_min^U when none is in range [W]."""
         wpt = self.config.wpt
-        horizontal = torch.linalg.vector_norm(sensor_xy_m - uav_xy_m.unsqueeze(-2), dim=-1)
-        slant = torch.sqrt(horizontal**2 + self.altitude_m**2)
+        slant = physics.distance_m(uav_xy_m, sensor_xy_m, self.altitude_m)  # as the env computes it
         served = served & (slant <= self.coverage_m)
         farthest = torch.where(served, slant, torch.zeros_like(slant)).amax(dim=-1)
         per_watt = physics.friis_received_power_W(
