@@ -1222,7 +1222,8 @@ def headline(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
         planner = stats["means"].get(PLANNER, {}).get(OBJECTIVE, {}).get("estimate")
         share = f", {100 * m['estimate'] / planner:.0f} % of the planner's" if planner else ""
         lines.append(
-            f"{p.label} over {len(per_seed)} seeds ({', '.join(str(s) for s in p.seeds)}): **{m['estimate']:+.1f}** "
+            f"{p.label} over {len(per_seed)} seed{'s' if len(per_seed) > 1 else ''} "
+            f"({', '.join(str(s) for s in p.seeds)}): **{m['estimate']:+.1f}** "
             f"[{m['low']:+.1f}, {m['high']:+.1f}] ({100 * cfg.confidence:.0f} % hierarchical bootstrap over seeds and episodes; "
             f"each seed {seeds}){share}, on {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}) where "
             f"{', '.join(references)}."
