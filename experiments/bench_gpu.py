@@ -176,7 +176,9 @@ def time_training(n_envs: int, args: argparse.Namespace, device: torch.device) -
     ]
     stopwatch = Stopwatch(start_frames=warmup_frames + frames_per_batch, timed_frames=args.train_frames)
     with tempfile.TemporaryDirectory() as run_dir:
-        Training(compose_train_config([*loop_settings, *overrides]), Path(run_dir), hooks=[stopwatch]).train()
+        training = Training(compose_train_config([*loop_settings, *overrides]), Path(run_dir), hooks=[stopwatch])
+        training.train()
+        training.close()
     span = stopwatch.span()
     frames, updates, seconds = span["frames"], span["updates"], span["seconds"]
     return {

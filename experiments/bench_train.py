@@ -223,6 +223,7 @@ def bench_ours(n_envs: int, args: argparse.Namespace, extra: list[str]) -> tuple
     with tempfile.TemporaryDirectory() as run_dir:
         training = Training(cfg, Path(run_dir), hooks=[stopwatch])
         training.train()
+        training.close()
     span = stopwatch.span()
     assert span["updates"] == U, f"ours ran {span['updates']} timed updates, expected {U}"
     out = {

@@ -299,3 +299,21 @@ def test_fused_tqc_critic_loss_equals_torchrl_tqc_loss(compose_config, monkeypat
     torch.testing.assert_close(td_fused, td_reference, rtol=1e-12, atol=1e-12)
     for a, b in zip(grads_fused, grads_reference):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+# The checkpoint format of each algorithm's state, as checkpoints written before the one
+# algorithm contract hold it: a checkpoint of any earlier run still loads.
+STATE_KEYS = {
+    "sac": {"loss_module", "optimizer_actor", "optimizer_critic", "optimizer_alpha", "counters", "n_step_held"},
+    "td3": {"loss_module", "optimizer_actor", "optimizer_critic", "counters", "n_step_held"},
+    "ppo": {"loss_module", "optimizer", "counters"},
+}
+STATE_KEYS["sac_pp"] = STATE_KEYS["tqc"] = STATE_KEYS["sac"]
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_the_checkpointed_state_keeps_its_format(compose_config, algo):
+    *_, agent = build(compose_config, algo)
+    state = agent.state_dict()
+    assert set(state) == STATE_KEYS[algo]
+    agent.load_state_dict(state)

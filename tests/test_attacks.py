@@ -217,7 +217,6 @@ def test_a_hand_edited_config_of_a_run_is_one_clear_error(compose_config, tmp_pa
     """resume= and evaluate read a run's config.yaml back through the schemas: a value they
     refuse (a choice outside its enum, a wrong type) is one ConfigError naming the file."""
     from uavbls.builders import load_run_config
-    from uavbls.validation import ConfigError
 
     cfg = compose_config([*tiny_overrides("sac"), "env.observation=rich"])
     text = OmegaConf.to_yaml(cfg)
@@ -433,3 +432,16 @@ def test_evaluate_cli_answers_in_one_line_and_creates_nothing(tmp_path):
         assert result.returncode == 2, (args, result.stderr[-1000:])
         assert result.stderr.strip().splitlines() == [result.stderr.strip()] and message in result.stderr, result.stderr
     assert list(tmp_path.iterdir()) == [], "evaluate created files"
+
+
+@pytest.mark.parametrize("backend_folder", ["csv", "tensorboard", "wandb"])
+def test_overwrite_clears_every_logger_folder_of_the_old_run(tmp_path, backend_folder):
+    """A run replaced with overwrite=true leaves no file a logger would append to."""
+    from uavbls.train import prepare_run_dir
+
+    (tmp_path / backend_folder / "scalars").mkdir(parents=True)
+    (tmp_path / backend_folder / "scalars" / "reward.csv").write_text("64,1.0\n")
+    with pytest.raises(ConfigError, match=rf"already holds a run \({backend_folder}\)"):
+        prepare_run_dir(tmp_path, resume=False, overwrite=False)
+    prepare_run_dir(tmp_path, resume=False, overwrite=True)
+    assert not (tmp_path / backend_folder).exists()

@@ -19,6 +19,10 @@ class Recorder(TrainingHook):
     def on_start(self, training):
         self.calls.append(("start", training.agent.frames))
 
+    def on_collected(self, training, batch):
+        assert "train/updates" not in training.last_eval
+        self.calls.append(("collected", training.agent.frames + batch.numel()))  # frames once learned
+
     def on_learned(self, training, batch, metrics):
         assert (
             batch.numel() == training.config.algo.frames_per_batch
@@ -53,13 +57,14 @@ def test_hooks_see_every_phase_in_the_loops_order(compose_config, tmp_path, algo
     calls = recorder.calls
     assert calls[0] == ("start", 0) and calls[-1] == ("end", FRAMES)
     expected_batches = list(range(batch, FRAMES + 1, batch))
+    assert [f for phase, f in calls if phase == "collected"] == expected_batches
     assert [f for phase, f in calls if phase == "learned"] == expected_batches
     assert [f for phase, f in calls if phase == "metrics"] == expected_batches
     assert [f for phase, f in calls if phase == "evaluated"] == [EVERY, FRAMES]
     # within a batch: learned, then evaluated (when due), then metrics
     for frames in (EVERY, FRAMES):
         phases = [phase for phase, f in calls if f == frames and not phase.startswith("checkpoint")]
-        assert phases[:3] == ["learned", "evaluated", "metrics"]
+        assert phases[:4] == ["collected", "learned", "evaluated", "metrics"]
     assert ("checkpoint:latest", FRAMES) in calls  # the last checkpoint comes before on_end
     assert calls.index(("checkpoint:latest", FRAMES)) < calls.index(("end", FRAMES))
     logged = read_metrics(tmp_path)

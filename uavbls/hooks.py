@@ -2,15 +2,16 @@
 without copying its loop.
 
 Per collected batch the loop runs *collect → learn → evaluate (when due) → log → checkpoint
-(when due)*; a hook's methods are called after the phase of the same name, in the order the
-hooks were given. Every method is a no-op here: override the ones you need.
+(when due)*, calling each hook (in the order given) after collect (``on_collected``), learn
+(``on_learned``) and evaluate (``on_evaluated``), just before log (``on_metrics``: the last
+chance to add to what is logged) and after each checkpoint (``on_checkpoint``). Every method is
+a no-op here: override the ones you need.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -26,6 +27,9 @@ class TrainingHook:
     def on_start(self, training: Training) -> None:
         """Before the first batch is collected (also on a resumed run)."""
 
+    def on_collected(self, training: Training, batch: TensorDictBase) -> None:
+        """After the collector delivered ``batch`` (shape [envs, steps]), before the agent learns from it."""
+
     def on_learned(self, training: Training, batch: TensorDictBase, metrics: dict[str, float]) -> None:
         """After the agent learned from ``batch``; ``metrics`` holds its train/ and time/ entries."""
 
@@ -40,16 +44,6 @@ class TrainingHook:
 
     def on_end(self, training: Training) -> None:
         """After training stopped and its last checkpoint was saved, before the final report."""
-
-
-class MetricsHook(TrainingHook):
-    """A plain function ``fn(training, metrics)`` as the ``on_metrics`` hook."""
-
-    def __init__(self, fn: Callable[[Training, dict[str, float]], Any]):
-        self.fn = fn
-
-    def on_metrics(self, training: Training, metrics: dict[str, float]) -> None:
-        self.fn(training, metrics)
 
 
 class Stopwatch(TrainingHook):

@@ -24,7 +24,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -148,7 +148,7 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
         "key": key,
         "golden": golden,
         "commit": plan.get("commit", "unknown"),
-        "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "overrides": spec["overrides"],
         "config": OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")),
         "stopped": trained.get("stopped", "total_frames"),

@@ -67,7 +67,8 @@ RUN_ARTIFACTS = (
     "config.yaml",
     "overrides.yaml",
     "metrics.jsonl",
-    "metrics.csv",
+    "csv",
+    "tensorboard",
     "checkpoints",
     "eval_summary.json",
     "plots",
@@ -93,7 +94,7 @@ def resolved_config(cfg: DictConfig, choices: Choices) -> DictConfig:
     resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     assert isinstance(resolved, DictConfig)
     resolved.model.actor = choices.actor
-    if choices.replay != "none":  # on-policy algorithms keep "auto": they have no buffer to name
+    if choices.algorithm.uses_replay:  # on-policy algorithms keep "auto": they have no buffer to name
         resolved.replay.kind = choices.replay
     resolved.resume = None
     resolved.overwrite = False
@@ -169,9 +170,9 @@ class Training:
     """One training run in its folder: every object is built here; :meth:`train` runs the loop,
     :meth:`report` the final evaluation, :meth:`run` both.
 
-    The loop's phases, per collected batch: :meth:`learn`, :meth:`evaluate_if_due`,
+    The loop's phases, per collected batch: collect, :meth:`learn`, :meth:`evaluate_if_due`,
     :meth:`log`, :meth:`checkpoint_if_due`. ``hooks`` (``uavbls.hooks.TrainingHook``) are called
-    after each, so benchmarks and users watch or extend a run without copying the loop.
+    between them, so benchmarks and users watch or extend a run without copying the loop.
     """
 
     def __init__(
@@ -328,6 +329,7 @@ class Training:
         try:
             with StopSignals() as signals, self.progress_bar() as bar:
                 for batch in self.batches():
+                    self.call("on_collected", batch)
                     metrics = self.learn(batch)
                     finished = self.evaluate_if_due(metrics)
                     self.log(metrics)
@@ -337,10 +339,10 @@ class Training:
                         break
         except NonFiniteError:
             self.checkpoint("diagnostic_nonfinite", None)  # latest keeps the last good state
-            self.logger.close()
+            self.close()
             raise
         except Interrupted:
-            self.logger.close()
+            self.close()
             raise
         finally:
             self.collector.shutdown()
@@ -467,9 +469,13 @@ class Training:
             )
             plot_trajectory(trajectory, plots / "trajectory.png", title=f"{algo_name}: eval episode 0")
             self.logger.log_image("eval/trajectory", plots / "trajectory.png", step=agent.frames)
-        self.logger.close()
+        self.close()
         print_summary(result, run_dir)
         return result
+
+    def close(self) -> None:
+        """Close the logger (``report`` does; call it after ``train`` alone)."""
+        self.logger.close()
 
 
 def run(cfg: DictConfig, run_dir: Path, *, resume: bool = False, overrides: list[str] | None = None) -> dict[str, Any]:

@@ -165,7 +165,10 @@ class Algorithm(ABC):
             self.feature_redraw.after_update(self.updates)
 
     def modules(self) -> dict[str, Any]:
-        """Everything with a state_dict that a checkpoint must hold."""
+        """Everything with a state_dict that a checkpoint must hold: the loss module (every
+        network) and each optimiser, ``optimizer_<group>``, or ``optimizer`` when there is one."""
+        if len(self.optimizers) == 1:
+            return {"loss_module": self.loss_module, "optimizer": next(iter(self.optimizers.values()))}
         return {"loss_module": self.loss_module, **{f"optimizer_{name}": opt for name, opt in self.optimizers.items()}}
 
     def state_dict(self) -> dict[str, Any]:
