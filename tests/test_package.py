@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -17,17 +18,20 @@ from conftest import REPO, tiny_overrides
 SOURCES = ("pyproject.toml", "README.md", "uavbls", "conf")
 
 
-def run(args: list[str], cwd: Path, env: dict[str, str] | None = None, timeout: float = 300):
+def run(args: list[str], cwd: Path, timeout: float = 300):
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     result = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
     assert result.returncode == 0, f"{' '.join(args[:4])} …\n{result.stdout[-1500:]}\n{result.stderr[-3000:]}"
     return result
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory) -> tuple[Path, dict[str, str]]:
-    """The wheel built from a copy of the sources (the clone stays untouched) and installed,
-    without dependencies and without the network, into a folder of its own: the test
-    environment already holds every dependency, so nothing is downloaded twice."""
+def installed(tmp_path_factory) -> tuple[Path, Path]:
+    """The wheel built from a copy of the sources (the clone stays untouched), installed without
+    the network into a virtual environment of its own. That environment sees the test
+    environment's dependencies through a path file (nothing is downloaded twice), but not its
+    editable install of uavbls, whose import hook would otherwise fill any gap of the wheel from
+    the clone. Returns (the wheel, the environment's python)."""
     root = tmp_path_factory.mktemp("package")
     source = root / "source"
     source.mkdir()
@@ -37,36 +41,48 @@ def installed(tmp_path_factory) -> tuple[Path, dict[str, str]]:
             shutil.copytree(path, source / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         else:
             shutil.copy2(path, source / name)
-    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    run([*pip, "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-w", str(root / "dist"), str(source)], root)
+    pip = ["-m", "pip", "--disable-pip-version-check", "-q"]
+    run(
+        [sys.executable, *pip, "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-w", "dist", str(source)],
+        root,
+    )
     (wheel,) = (root / "dist").glob("uavbls-*.whl")
-    site = root / "site"
-    run([*pip, "install", "--no-deps", "--no-index", "--target", str(site), str(wheel)], root)
-    env = {**os.environ, "PYTHONPATH": str(site)}
-    return site, env
+    venv = root / "venv"
+    run([sys.executable, "-m", "venv", "--without-pip", str(venv)], root)
+    python = venv / "bin" / "python"
+    own = run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], root).stdout.strip()
+    # A path line adds the test environment's packages; the .pth files there are not run.
+    Path(own, "test_environment.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    run([str(python), *pip, "install", "--no-deps", "--no-index", str(wheel)], root)
+    return wheel, python
 
 
 @pytest.mark.slow
-def test_the_wheel_ships_every_config_of_the_clone(installed):
-    site, _ = installed
-    (wheel,) = (site.parent / "dist").glob("uavbls-*.whl")
-    shipped = {name for name in zipfile.ZipFile(wheel).namelist() if name.endswith(".yaml")}
-    in_clone = {f"uavbls/conf/{path.relative_to(REPO / 'conf')}" for path in (REPO / "conf").rglob("*.yaml")}
-    assert in_clone and shipped == in_clone
+def test_the_wheel_ships_every_module_and_config_of_the_clone(installed):
+    wheel, _ = installed
+    shipped = set(zipfile.ZipFile(wheel).namelist())
+    modules = {str(path.relative_to(REPO)) for path in (REPO / "uavbls").rglob("*.py")}
+    configs = {f"uavbls/conf/{path.relative_to(REPO / 'conf')}" for path in (REPO / "conf").rglob("*.yaml")}
+    assert modules and configs and "uavbls/conf/__init__.py" in shipped
+    assert modules - shipped == set() and configs - shipped == set()
 
 
 @pytest.mark.slow
 def test_the_installed_wheel_trains_and_evaluates_from_another_folder(installed, tmp_path):
-    site, env = installed
+    _, python = installed
+    venv = python.parent.parent
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    where = run([sys.executable, "-c", "import uavbls, uavbls.conf; print(uavbls.__file__)"], elsewhere, env)
-    assert Path(where.stdout.strip()).is_relative_to(site)  # the wheel's copy, not the clone's
+    probe = (
+        "import uavbls, uavbls.algos, uavbls.envs, uavbls.models, uavbls.conf as c; print(uavbls.__file__, c.CONF_DIR)"
+    )
+    where = run([str(python), "-c", probe], elsewhere).stdout.split()
+    assert all(Path(path).is_relative_to(venv) for path in where), where  # the wheel's copy, not the clone's
     run_dir = tmp_path / "run"
     tiny = [*tiny_overrides("sac"), "train.total_frames=64", "train.eval_every_frames=64", "train.plots=false"]
-    run([str(site / "bin" / "uavbls-train"), *tiny, f"hydra.run.dir={run_dir}"], elsewhere, env)
+    run([str(venv / "bin" / "uavbls-train"), *tiny, f"hydra.run.dir={run_dir}"], elsewhere)
     summary = json.loads((run_dir / "eval_summary.json").read_text())
     assert summary["frames"] == 64 and summary["algo"] == "sac"
-    run([str(site / "bin" / "uavbls-evaluate"), f"run_dir={run_dir}"], elsewhere, env)
+    run([str(venv / "bin" / "uavbls-evaluate"), f"run_dir={run_dir}"], elsewhere)
     assert any((run_dir / "evaluation").iterdir())
-    assert not (elsewhere / "outputs").exists() and not any(elsewhere.iterdir())
+    assert not any(elsewhere.iterdir())  # nothing written where it was started

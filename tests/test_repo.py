@@ -77,3 +77,16 @@ def test_the_newest_dependencies_check_is_documented_and_refreshes_the_constrain
     assert '-m "not slow"' in script and "freeze --all --exclude uavbls" in script and "> .ci/constraints.txt" in script
     usage = (REPO / "docs" / "usage.md").read_text()
     assert "bash .ci/newest-deps" in usage and "bash .ci/newest-deps --write" in usage
+
+
+def test_the_package_list_names_every_subpackage():
+    """pyproject.toml lists the packages by hand (conf/ ships as uavbls.conf through a
+    package-dir mapping, which find cannot see): a new subpackage must join the list."""
+    import tomllib
+
+    setuptools = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
+    on_disk = {".".join(path.parent.relative_to(REPO).parts) for path in (REPO / "uavbls").rglob("__init__.py")} | {
+        "uavbls.conf"
+    }
+    assert set(setuptools["packages"]) == on_disk
+    assert setuptools["package-dir"] == {"uavbls.conf": "conf"} and (REPO / "conf" / "__init__.py").exists()
