@@ -85,6 +85,11 @@ def fingerprint(overrides: list[str]) -> str:
 
 
 def read_golden(path: Path = GOLDEN_FILE) -> dict[str, Any]:
+    if not path.exists():
+        raise SystemExit(
+            f"{path} does not exist: the golden fingerprints live in a clone of the repository "
+            "(experiments/results/store/golden.json); run python -m uavbls.golden from one, or pass --file"
+        )
     return json.loads(path.read_text())
 
 
