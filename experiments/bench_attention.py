@@ -72,6 +72,7 @@ def _analytic_bytes(kernel: str, batch: int, heads: int, seq: int, head_dim: int
 def run_worker(cfg: dict[str, Any]) -> dict[str, Any]:
     import torch
 
+    from uavbls.benchmarking import interleaved_ms
     from uavbls.models.performer import MultiHeadAttention
 
     torch.set_num_threads(cfg["threads"])
@@ -102,18 +103,11 @@ def run_worker(cfg: dict[str, Any]) -> dict[str, Any]:
         hwm_reset = _reset_peak_rss()
         base_rss = _proc_status_kib("VmRSS")
 
-    times = []
-    for _ in range(cfg["repeats"]):
-        sync()
-        t0 = time.perf_counter()
-        step()
-        sync()
-        times.append(time.perf_counter() - t0)
-
+    times_ms = interleaved_ms({"step": step}, cfg["repeats"], 1, warmup=0, device=device)["step"]
     out: dict[str, Any] = {
-        "median_ms": 1e3 * statistics.median(times),
-        "min_ms": 1e3 * min(times),
-        "times_ms": [1e3 * t for t in times],
+        "median_ms": statistics.median(times_ms),
+        "min_ms": min(times_ms),
+        "times_ms": times_ms,
     }
     if cuda:
         out["peak_mem_bytes"] = torch.cuda.max_memory_allocated(device) - base_alloc

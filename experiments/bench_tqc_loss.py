@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 from pathlib import Path
 
 import torch
 from torchrl.objectives import TQCLoss
 
 from uavbls.algos.tqc import FusedTQCLoss
-from uavbls.benchmarking import agent_with_filled_buffer, machine_info, write_json
+from uavbls.benchmarking import agent_with_filled_buffer, interleaved_ms, machine_info, write_json
 
 IMPLEMENTATIONS = {"torchrl": TQCLoss, "fused": FusedTQCLoss}
 
@@ -45,18 +44,22 @@ def main() -> None:
     def update() -> None:
         agent.update(sample.clone())
 
+    def with_loss(call, implementation):
+        def run() -> None:
+            loss.__class__ = implementation  # the same module and parameters, another critic loss
+            call()
+
+        return run
+
     timings: dict[str, dict[str, list[float]]] = {
-        part: {name: [] for name in IMPLEMENTATIONS} for part in ("critic_loss", "update")
+        part: interleaved_ms(
+            {name: with_loss(call, implementation) for name, implementation in IMPLEMENTATIONS.items()},
+            args.rounds,
+            args.per_round,
+            warmup=1,  # first-call allocations
+        )
+        for part, call in (("critic_loss", critic_loss), ("update", update))
     }
-    for _ in range(args.rounds):
-        for part, call in (("critic_loss", critic_loss), ("update", update)):
-            for name, implementation in IMPLEMENTATIONS.items():
-                loss.__class__ = implementation  # the same module and parameters, another critic loss
-                call()  # untimed: first-call allocations
-                start = time.perf_counter()
-                for _ in range(args.per_round):
-                    call()
-                timings[part][name].append((time.perf_counter() - start) / args.per_round * 1e3)
     loss.__class__ = FusedTQCLoss
     rows = []
     print(

@@ -57,7 +57,7 @@ except ImportError:  # an optional benchmark dependency
 
 
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
-from uavbls.benchmarking import cpu_model, write_json
+from uavbls.benchmarking import cpu_model, interleaved_ms, write_json
 from uavbls.hooks import Stopwatch
 from uavbls.study import compose_train_config
 from uavbls.train import Training
@@ -254,12 +254,10 @@ def bench_update_only(
     per_round = args.updates // args.rounds
     for run in variants.values():
         run(20)  # untimed warm-up
-    times: dict[str, list[float]] = {name: [] for name in variants}
-    for _ in range(args.rounds):
-        for name, run in variants.items():
-            start = time.perf_counter()
-            run(per_round)
-            times[name].append(time.perf_counter() - start)
+    rounds_ms = interleaved_ms(
+        {name: (lambda run=run: run(per_round)) for name, run in variants.items()}, args.rounds, 1, warmup=0
+    )
+    times = {name: [ms / 1e3 for ms in values] for name, values in rounds_ms.items()}
     out = {}
     for name, seconds in times.items():
         median = statistics.median(seconds) / per_round
