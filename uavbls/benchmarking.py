@@ -205,9 +205,8 @@ def run_trial(name: str, overrides: list[str], seed: int, budget_s: float) -> di
     cfg = compose_train_config([*TRIAL_DEFAULTS, *overrides, f"seed={seed}", f"train.max_wall_s={budget_s}"])
     curve = Curve()
     with tempfile.TemporaryDirectory() as run_dir:
-        training = Training(cfg, Path(run_dir), hooks=[curve])
-        start = time.perf_counter()
-        result = training.run()
+        start = time.perf_counter()  # building the run (env, agent, collector, logger) counts, as before
+        result = Training(cfg, Path(run_dir), hooks=[curve]).run()
         total_s = time.perf_counter() - start
     references = result["reference_policies"]  # evaluated by the run's own report, on its episodes
     record: dict[str, Any] = {

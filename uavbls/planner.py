@@ -31,6 +31,14 @@ from tensordict import TensorDict, TensorDictBase
 
 from uavbls.baselines import BaselinePolicy, make_baseline
 from uavbls.envs.uav_bls import SimulatorState, UavBlsEnv, unwrap
+from uavbls.validation import Choice, convert_choices
+
+
+class PlanMethod(Choice):
+    """How the planner refines its sampled plans each iteration."""
+
+    cem = "cem"
+    mppi = "mppi"
 
 
 @dataclass(frozen=True)
@@ -43,7 +51,7 @@ class MpcConfig:
     iterations: int = 2  # refinements of the plan per decision
     noise_std: float = 0.5  # std of the perturbation of each action component (actions in [-1, 1])
     noise_smoothing: float = 0.8  # AR(1) coefficient ρ of the perturbation along the horizon (0: white)
-    method: str = "cem"  # "cem": the mean of the elites; "mppi": exponential weights over all samples
+    method: PlanMethod = PlanMethod.cem  # cem: the mean of the elites; mppi: exponential weights over all samples
     elites: int = 8  # CEM: the best candidates the plan moves to
     temperature: float = 0.5  # MPPI: λ, in units of the candidates' reward spread
     seed_policy: str | None = None  # a baseline rolled out as a candidate and the first plan ("tour"); None: none
@@ -66,8 +74,7 @@ class MpcConfig:
             raise ValueError(f"mpc noise_smoothing={self.noise_smoothing!r} is invalid: must be in [0, 1)")
         if self.noise_std < 0 or self.temperature <= 0:
             raise ValueError("mpc noise_std must be >= 0 and temperature > 0")
-        if self.method not in ("cem", "mppi"):
-            raise ValueError(f"mpc method={self.method!r} is invalid: must be 'cem' or 'mppi'")
+        convert_choices(self, "mpc")
 
 
 class MpcPolicy(BaselinePolicy):

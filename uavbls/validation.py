@@ -57,7 +57,7 @@ def convert_choices(config: Any, prefix: str) -> None:
     for name, choice in _choice_fields(type(config)).items():
         value = getattr(config, name)
         try:
-            setattr(config, name, choice(value))
+            object.__setattr__(config, name, choice(value))  # frozen dataclasses too
         except ValueError:
             raise ConfigError(f"{prefix}.{name}={value!r} is invalid: must be {choice.spelled()}") from None
 

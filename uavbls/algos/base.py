@@ -28,7 +28,7 @@ from uavbls.compiling import compile_loss
 from uavbls.models.networks import ObservationLayout
 from uavbls.models.performer import FeatureRedraw
 from uavbls.replay import NStepReturns, annealed_beta, make_replay_buffer, mean_priority
-from uavbls.validation import require
+from uavbls.validation import Choice, require
 
 if TYPE_CHECKING:
     from uavbls.config import Config
@@ -42,6 +42,13 @@ TRANSITION_KEYS = (
     ("next", "done"),
     ("next", "terminated"),
 )
+
+
+class LossFunction(Choice):
+    """``algo.loss_function`` of the critic-based learners: the critic's regression loss (TorchRL's ``loss_function``)."""
+
+    l2 = "l2"
+    smooth_l1 = "smooth_l1"
 
 
 @dataclass

@@ -14,16 +14,9 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.objectives import SACLoss
 
-from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig
+from uavbls.algos.base import LossFunction, OffPolicyAlgorithm, OffPolicyConfig
 from uavbls.models.networks import make_q_network, make_stochastic_actor
-from uavbls.validation import Choice, convert_choices, require
-
-
-class LossFunction(Choice):
-    """``algo.loss_function``: the critic's regression loss (TorchRL's ``loss_function``)."""
-
-    l2 = "l2"
-    smooth_l1 = "smooth_l1"
+from uavbls.validation import convert_choices, require
 
 
 @dataclass

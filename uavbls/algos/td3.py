@@ -18,8 +18,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
-from uavbls.algos.base import OffPolicyAlgorithm, OffPolicyConfig
-from uavbls.algos.sac import LossFunction
+from uavbls.algos.base import LossFunction, OffPolicyAlgorithm, OffPolicyConfig
 from uavbls.models.networks import make_deterministic_actor, make_q_network
 from uavbls.validation import convert_choices, require
 
