@@ -628,21 +628,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
     if args.runs is None:
         parser.error("--runs is required (or --report)")
     torch.set_num_threads(args.threads)
-    torch.set_grad_enabled(False)
     runs = finished_runs(args.runs, args.checkpoint)
     print(f"{len(runs)} finished runs under {args.runs}: {', '.join(r.name for r in runs)}", flush=True)
     start = time.perf_counter()
     store = None if args.store == "none" else Path(args.store)
-    result = analyse(
-        runs,
-        episodes=args.episodes,
-        seed=args.seed,
-        checkpoint=args.checkpoint,
-        device=args.device,
-        planner=planner_overrides(args.planner),
-        store=store if store is not None and store.is_dir() else None,
-        log=lambda line: print(line, flush=True),
-    )
+    with torch.no_grad():  # a scoped switch: main() is also called in-process (tests)
+        result = analyse(
+            runs,
+            episodes=args.episodes,
+            seed=args.seed,
+            checkpoint=args.checkpoint,
+            device=args.device,
+            planner=planner_overrides(args.planner),
+            store=store if store is not None and store.is_dir() else None,
+            log=lambda line: print(line, flush=True),
+        )
     result = {
         "command": "python -m experiments.shortfall " + " ".join(sys.argv[1:] if argv is None else argv),
         "commit": git_commit(REPO),

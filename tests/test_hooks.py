@@ -88,3 +88,18 @@ def test_stopwatch_spans_the_batches_after_its_start(compose_config, tmp_path):
 def test_a_stopwatch_that_never_started_says_so():
     with pytest.raises(RuntimeError, match="never went past 64 frames"):
         Stopwatch(start_frames=64).span()
+
+
+def test_a_run_built_and_trained_under_no_grad_still_learns(compose_config, tmp_path):
+    """The loop switches gradients on itself: the caller's grad mode (an evaluation script, a
+    notebook under torch.no_grad) cannot turn training into an autograd error."""
+    import torch
+
+    from uavbls.train import Training
+
+    cfg = compose_config([*tiny_overrides("sac"), "train.plots=false"])
+    with torch.no_grad():
+        training = Training(cfg, tmp_path)
+        training.train()
+        training.close()
+    assert training.agent.updates > 0

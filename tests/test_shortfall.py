@@ -156,6 +156,7 @@ def test_a_runs_folder_without_a_finished_run_is_refused_clearly(tmp_path):
     with pytest.raises(SystemExit, match="is not a folder"):
         shortfall.main(["--runs", str(tmp_path / "missing"), "--out", str(tmp_path / "out.json")])
     assert not (tmp_path / "out.json").exists()
+    assert torch.is_grad_enabled(), "main() switched gradients off for the rest of the process"
 
 
 @pytest.mark.slow

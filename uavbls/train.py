@@ -326,8 +326,8 @@ class Training:
         self.next_eval = (frames // train_cfg.eval_every_frames + 1) * train_cfg.eval_every_frames
         self.next_checkpoint = (frames // train_cfg.checkpoint_every_frames + 1) * train_cfg.checkpoint_every_frames
         self.call("on_start")
-        try:
-            with StopSignals() as signals, self.progress_bar() as bar:
+        try:  # gradients on whatever the caller's mode (a Training built under no_grad still learns)
+            with torch.enable_grad(), StopSignals() as signals, self.progress_bar() as bar:
                 for batch in self.batches():
                     self.call("on_collected", batch)
                     metrics = self.learn(batch)
