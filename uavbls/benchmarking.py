@@ -1,4 +1,8 @@
-"""Helpers shared by the benchmark scripts in ``experiments/``."""
+"""The package's benchmark API: what the scripts in ``experiments/`` share, so that they import
+the package and never each other. The one timing loop (``interleaved_ms``), the machine record,
+the env-throughput row (``bench_batched``), an agent with a filled buffer, and a training trial
+with its evaluation curve (``run_trial``, ``Curve``: a ``TrainingHook``). A user's own benchmark
+imports it the same way."""
 
 from __future__ import annotations
 
