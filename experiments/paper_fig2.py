@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import logging
 import os
@@ -271,6 +272,7 @@ def study_env(cfg: Fig2Config, records: dict[str, dict[str, Any]]) -> dict[str, 
     return env
 
 
+@functools.cache  # a function of the code alone: every store block a render reads shares it
 def baseline_fingerprint() -> str:
     """The numbers of a short Tour and Greedy on a tiny env: a change to the env or the baselines moves it."""
     from uavbls.envs.config import AreaConfig, EnvConfig
