@@ -1182,27 +1182,42 @@ DOC_BLOCK = re.compile(
 )
 
 
+DECISION_BENCH = REPO / "experiments" / "results" / "bench_decision.json"
+
+
 def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
-    """Each learning policy's held-out scores as shares of the MPC planner's on the same episodes."""
+    """Each learning policy's held-out scores as shares of the MPC planner's on the same episodes,
+    and its decision time against the planner's where ``experiments.bench_decision`` timed them."""
     stats, policies = result["stats"], result["policies"]
     if PLANNER not in stats["means"]:
         return ["The study's baselines have no planner.", ""]
     mine = {k: stats["means"][PLANNER][k]["estimate"] for k in METRICS}
+    timed = json.loads(DECISION_BENCH.read_text())["studies"].get(cfg.name) if DECISION_BENCH.exists() else None
+    compute = (
+        f"its decision for the {timed['episodes']} episodes simulates {timed['planner']['slots_per_decision']:.0f} "
+        f"slots in {timed['planner']['ms_per_decision']:.0f} ms; the last column is the planner's decision time "
+        "over a learner's, through its `eval_policy` and (in brackets) its bare network "
+        f"(`{DECISION_BENCH.relative_to(REPO)}`: one thread, the variants taking turns)"
+        if timed
+        else f"its decision time is not measured for this study (`{DECISION_BENCH.relative_to(REPO)}`)"
+    )
     lines = [
         f"`{result['overrides']}`: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}); the MPC planner "
         f"scores {mine[OBJECTIVE]:+.1f} ({mine['data_bits'] * 1e-6:.0f} Mbit, fairness {mine['fairness']:.2f}, "
-        f"{100 * mine[COLLECTED_SHARE]:.0f} % collected) at its defaults (their compute per decision: "
-        "experiments/results/tune_mpc.json); a learner acts with one forward pass.",
+        f"{100 * mine[COLLECTED_SHARE]:.0f} % collected) at its defaults; {compute}.",
         "",
-        "| learner | runs in the store | reward | of planner | data, of planner's | fairness, of planner's | collected |",
-        "|---|---|---|---|---|---|---|",
+        "| learner | runs in the store | reward | of planner | data, of planner's | fairness, of planner's | collected "
+        "| planner's decision time / learner's |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for p in (p for p in policies if p.kind == "learning"):
         m = {k: stats["means"][p.id][k]["estimate"] for k in METRICS}
+        row = timed["learners"].get(p.id) if timed else None
+        ratio = f"{row['planner_over_learner']:.0f}× ({row['planner_over_network']:.0f}×)" if row else "—"
         lines.append(
             f"| {p.label} | {len(p.runs)} | {m[OBJECTIVE]:+.1f} | {100 * m[OBJECTIVE] / mine[OBJECTIVE]:.0f} % | "
             f"{100 * m['data_bits'] / mine['data_bits']:.0f} % | {100 * m['fairness'] / mine['fairness']:.0f} % | "
-            f"{100 * m[COLLECTED_SHARE]:.0f} % |"
+            f"{100 * m[COLLECTED_SHARE]:.0f} % | {ratio} |"
         )
     return [*lines, ""]
 

@@ -122,3 +122,22 @@ def test_bench_gpu_without_cuda_says_so_instead_of_failing_inside(tmp_path):
     assert result.returncode == 2
     assert "no CUDA device is visible here" in result.stderr and "--device cpu" in result.stderr
     assert "Traceback" not in result.stderr and not (tmp_path / "gpu.json").exists()
+
+
+def test_bench_decision_times_the_planner_and_each_learner_on_one_state(tmp_path):
+    from uavbls.planner import MpcConfig
+
+    out = tmp_path / "decision.json"
+    args = ["--studies", "readme-default", "--learners", "sac_pp", "td3", "--rounds", "2", "--out", str(out)]
+    result = run_script("bench_decision.py", *args)
+    assert result.returncode == 0, result.stderr[-2000:]
+    study = json.loads(out.read_text())["studies"]["readme-default"]
+    mpc = MpcConfig()
+    # the planner forks every episode into its samples over its horizon, once per iteration
+    assert study["planner"]["slots_per_decision"] == study["episodes"] * mpc.samples * mpc.horizon * mpc.iterations
+    assert set(study["learners"]) == {"sac_pp", "td3"}  # a stochastic actor's bare network, and TD3's own
+    for row in study["learners"].values():
+        assert len(row["rounds_ms"]) == len(row["network_rounds_ms"]) == 2
+        assert row["planner_over_learner"] == pytest.approx(
+            study["planner"]["ms_per_decision"] / row["ms_per_decision"]
+        )

@@ -16,7 +16,12 @@ PAPER, RICH = "profile=converged observation=paper", "profile=converged observat
 BLOCKS = {
     "README.md": [("headline", "profile=readme")],
     "docs/results.md": [(None, PAPER), (None, RICH)],
-    "docs/algorithms.md": [("planner", PAPER), ("planner", RICH), ("planner", "profile=held_out")],
+    "docs/algorithms.md": [
+        ("planner", "profile=readme"),
+        ("planner", PAPER),
+        ("planner", RICH),
+        ("planner", "profile=held_out"),
+    ],
 }
 
 
