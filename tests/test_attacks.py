@@ -23,7 +23,14 @@ from tensordict import TensorDict
 
 import uavbls.checkpoint as checkpoint_module
 from uavbls.algos import ALGORITHMS
-from uavbls.checkpoint import CheckpointError, load_checkpoint, load_replay, manifest_path, save_checkpoint
+from uavbls.checkpoint import (
+    CheckpointError,
+    drop_replay,
+    load_checkpoint,
+    load_replay,
+    manifest_path,
+    save_checkpoint,
+)
 from uavbls.config import ReplayConfig, to_config
 from uavbls.loggers import read_metrics, truncate_metrics
 from uavbls.replay import make_replay_buffer
@@ -258,6 +265,42 @@ def test_a_read_only_folder_fails_before_training(tmp_path, read_only):
     assert result.returncode == 2, result.stderr[-2000:]
     assert f"{locked} cannot be written" in result.stderr and "Traceback" not in result.stderr
     assert not (run_dir / "metrics.jsonl").exists()
+
+
+def test_dropping_the_replay_keeps_a_checkpoint_that_verifies_and_loads(tmp_path):
+    save_checkpoint(tmp_path, "latest", agent_state(8, 2, 1.0), replay_buffer=filled_buffer(8))
+    folder = load_checkpoint(manifest_path(tmp_path, "latest"))["folder"]
+    replay_bytes = sum(p.stat().st_size for p in (folder / "replay").rglob("*") if p.is_file())
+    assert drop_replay(tmp_path) == replay_bytes > 0
+    state = load_checkpoint(manifest_path(tmp_path, "latest"))  # verifies every listed file
+    assert not (folder / "replay").exists() and state["note"] == "w=1.0"
+    assert state["manifest"]["replay_transitions"] is None and list(state["manifest"]["files"]) == ["state.pt"]
+    assert drop_replay(tmp_path) == 0  # nothing left to drop
+
+
+def test_a_replay_deleted_by_hand_is_repaired_but_a_damaged_state_is_not(tmp_path):
+    save_checkpoint(tmp_path, "latest", agent_state(8, 2, 1.0), replay_buffer=filled_buffer(8))
+    folder = json.loads(manifest_path(tmp_path, "latest").read_text())["folder"]
+    shutil.rmtree(tmp_path / folder / "replay")
+    with pytest.raises(CheckpointError, match="is missing; the checkpoint is incomplete"):
+        load_checkpoint(manifest_path(tmp_path, "latest"))
+    drop_replay(tmp_path)
+    assert load_checkpoint(manifest_path(tmp_path, "latest"))["note"] == "w=1.0"
+    (tmp_path / folder / "state.pt").write_bytes(b"not a state")
+    with pytest.raises(CheckpointError, match=r"state\.pt is missing or does not match"):
+        drop_replay(tmp_path)
+
+
+def test_resume_of_a_run_whose_replay_was_dropped_is_one_clear_error(tmp_path):
+    run_dir = tmp_path / "run"
+    overrides = [*tiny_overrides("sac"), "train.total_frames=128", f"hydra.run.dir={run_dir}"]
+    assert run_cli("uavbls.train", overrides, cwd=REPO).returncode == 0
+    drop_replay(run_dir / "checkpoints")
+    result = run_cli(
+        "uavbls.train", [f"resume={run_dir}", f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"], cwd=REPO
+    )
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "holds no replay buffer" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_resume_drops_a_partial_last_metrics_line(tmp_path):

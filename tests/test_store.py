@@ -10,6 +10,7 @@ import sys
 import pytest
 from conftest import REPO, TINY, TINY_ALGO
 
+from uavbls.checkpoint import load_checkpoint, manifest_path
 from uavbls.golden import GOLDEN_FILE, fingerprint, golden_numbers, read_golden
 from uavbls.store import NON_DEFINING, read_record, read_study, run_key, stale_reason, write_record
 from uavbls.study import compose_train_config, dispatch, write_plan
@@ -107,6 +108,10 @@ def test_study_runs_dispatched_by_submitit_local_executor_write_records_and_are_
         assert record["frames"] == 256 and record["curve"]["frames"] == [128, 256]
     assert (tmp_path / "work" / "launcher" / ".submitit").is_dir()  # submitit ran them
     assert records["sac_s0"]["held_out"]["per_episode"] != records["sac_s1"]["held_out"]["per_episode"]
+    # A finished run keeps its policy, verified, and not its replay buffer.
+    for run_dir in (tmp_path / "work" / "runs").iterdir():
+        latest = load_checkpoint(manifest_path(run_dir / "checkpoints", "latest"))
+        assert latest["manifest"]["replay_transitions"] is None and not (latest["folder"] / "replay").exists()
     # Dispatched again, both are reused; a moved golden fingerprint retires them.
     stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "store").glob("*.json")}
     dispatch(plan_path, list(runs), launcher="joblib", jobs=2)

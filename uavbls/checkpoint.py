@@ -122,6 +122,28 @@ def save_checkpoint(checkpoint_dir: Path, name: str, state: dict[str, Any], *, r
     return path
 
 
+def drop_replay(checkpoint_dir: Path, name: str = "latest") -> int:
+    """Delete checkpoint ``name``'s replay buffer and re-commit its manifest without it; returns
+    the bytes freed. What a finished run keeps: its state (policy, optimisers, counters, random
+    streams) is verified and stays, so the run is evaluated again as before, at a few MB instead
+    of the replay's GB; it can no longer resume training. Also repairs a manifest whose replay
+    files were deleted by hand."""
+    path = manifest_path(Path(checkpoint_dir), name)
+    manifest, folder = read_manifest(path)
+    kept = {relative: digest for relative, digest in manifest["files"].items() if not relative.startswith("replay/")}
+    for relative, digest in kept.items():
+        if not (folder / relative).is_file() or _sha256(folder / relative) != digest:
+            raise CheckpointError(f"{folder / relative} is missing or does not match {path}; nothing was dropped")
+    replay = folder / "replay"
+    freed = sum(p.stat().st_size for p in _files(replay)) if replay.is_dir() else 0
+    if kept != manifest["files"]:
+        tmp = path.with_name(f".{path.name}.tmp")
+        _fsync_write(tmp, json.dumps({**manifest, "replay_transitions": None, "files": kept}, indent=1))
+        os.replace(tmp, path)  # the commit: from here the checkpoint is its state alone
+    shutil.rmtree(replay, ignore_errors=True)
+    return freed
+
+
 def read_manifest(path: Path) -> tuple[dict[str, Any], Path]:
     """The manifest at ``path`` and the folder it commits, checked for shape (JSON only)."""
     path = Path(path)

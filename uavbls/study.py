@@ -11,7 +11,9 @@ over a local pool, ``submitit_slurm`` (``conf/hydra/launcher/slurm_cluster.yaml`
 cluster. Each job trains or reuses its one run (:func:`train_or_reuse`): a record in the store
 whose key and golden fingerprint match is kept; otherwise the run trains (resuming its own
 unfinished folder, whose name carries the key), is scored on the held-out episodes and writes
-its record. Nothing a record holds depends on wall time or load, except the seconds it reports.
+its record, and drops its checkpoint's replay buffer (the policy stays, so the run can be
+evaluated again; a plan with ``"keep_replay": true`` keeps it). Nothing a record holds depends
+on wall time or load, except the seconds it reports.
 """
 
 from __future__ import annotations
@@ -96,7 +98,7 @@ def run_module(module: str, args: list[str], *, threads: int, log_path: Path, ti
 # ---------------------------------------------------------------------------- one job
 def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     """Make sure the store holds a current record of run ``name``; returns what was done."""
-    from uavbls.checkpoint import has_checkpoint
+    from uavbls.checkpoint import drop_replay, has_checkpoint
     from uavbls.loggers import read_metrics
 
     if name not in plan["runs"]:
@@ -174,6 +176,11 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     }
     write_record(record_path, record)
     log.info("%s: %s after %d frames; record %s", name, record["stopped"], record["frames"], record_path)
+    if not plan.get("keep_replay", False):
+        # A finished run is reused through its record, never resumed: keep its policy, not the
+        # replay's GB (35 runs of a Fig. 2 study held about 60 GB of replay before this).
+        freed = drop_replay(run_dir / "checkpoints")
+        log.info("%s: dropped its replay buffer (%.1f GB), kept its policy", name, freed / 1e9)
     return {"run": name, "action": "trained", "record": str(record_path)}
 
 

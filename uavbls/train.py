@@ -265,6 +265,11 @@ class Training:
                 f"{path} does not fit the networks of {self.run_dir / 'config.yaml'}: {first_line(error)}"
             ) from None
         if self.replay_buffer is not None:
+            if state["manifest"]["replay_transitions"] is None:
+                raise CheckpointError(
+                    f"{path} holds no replay buffer (a finished run's, dropped by uavbls.checkpoint.drop_replay): "
+                    "it can be evaluated but not resumed; train a new run instead"
+                )
             load_replay(self.replay_buffer, state["folder"] / "replay", stored=self.agent.stored)
         self.best_objective, self.logger_run_id = state["best_objective"], state["logger_run_id"]
         self.stopped = state.get("stopped", "total_frames")
