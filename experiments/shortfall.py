@@ -70,7 +70,15 @@ BASELINES = (
     ("tour", "Tour", "tour", {}),
     ("greedy_full", "Greedy (P_max)", "greedy", {"power": "full"}),
 )
-LABELS = {"sac_pp": "SAC-PP", "sac": "SAC", "ppo": "PPO", "td3": "TD3", "tqc": "TQC"}
+LABELS = {
+    "sac_pp": "SAC-PP",
+    "sac_per": "SAC+PER",
+    "sac_performer": "SAC+Performer",
+    "sac": "SAC",
+    "ppo": "PPO",
+    "td3": "TD3",
+    "tqc": "TQC",
+}
 RUN_NAME = re.compile(r"^(?P<variant>.+)_s(?P<seed>\d+)-(?P<key>[0-9a-f]+)$")
 
 
