@@ -62,7 +62,9 @@ def scenario(study: str, rounds: int, learners: list[str]) -> dict:
     scenario_overrides, episodes = SCENARIOS[study]
     env = None
     policies = {}
-    for name, overrides in ((name, variants()[name]) for name in learners):
+    overrides_of = variants()
+    for name in learners:
+        overrides = overrides_of[name]
         config = to_config(
             compose_train_config([*BENCHMARK_DEFAULTS, "train.progress=false", *scenario_overrides, *overrides])
         )
