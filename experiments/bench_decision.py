@@ -1,6 +1,6 @@
 """Decision-time compute: one slot's decision of each Fig. 2 learner against the MPC planner's.
 
-``python -m experiments.bench_decision [--rounds 8] [--out experiments/results/bench_decision.json]``
+``python -m experiments.bench_decision [--rounds 8] [--studies ...] [--out experiments/results/bench_decision.json]``
 
 [PLANNER] asks for the best learner "at or above the planner at a thousandth of its decision-time
 compute". On each study's scenario (the paper's, on the paper state; the held-out one, 40
@@ -18,12 +18,15 @@ The variants take turns (``uavbls.benchmarking.interleaved_ms``), one thread, so
 shared machine falls on all alike: the ratios are the result, not the milliseconds. The
 learners' architectures are the studies' own (``conf/fig2/paper_fig2.yaml``'s variants under the
 converged profile's overrides). ``docs/algorithms.md``'s learners-against-planner tables read the
-ratios from the JSON.
+ratios from the JSON. Each study's entry names the command and machine that measured it, and
+``--studies`` re-measures only those, keeping the other studies' entries of ``--out``: ratios are
+compared within a study, never across entries.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 from collections.abc import Callable
 from pathlib import Path
@@ -45,6 +48,7 @@ WARM_SLOTS = 10  # slots flown (by the planner) before timing, so the state is a
 # batch a decision is made for (conf/fig2/profile/*.yaml: train_overrides, observation, eval_episodes).
 SCENARIOS = {
     "paper_fig2-converged-paper": (["regime=parallel", "env.observation=paper"], 32),
+    "paper_fig2-converged-rich": (["regime=parallel", "env.observation=rich"], 32),
     "held_out-n40-rich": (["regime=parallel", "env.n_sensors=40", "env.observation=rich"], 32),
     "readme-default": (["env.n_sensors=20"], 8),
 }
@@ -146,6 +150,16 @@ def bare_network(policy) -> Callable[[torch.Tensor], torch.Tensor]:
     return policy.module
 
 
+def earlier_studies(path: Path) -> dict[str, dict]:
+    """The entries of an existing ``--out``, each with the command and machine that measured it
+    (a file written before entries named their own takes its top-level ones)."""
+    if not path.exists():
+        return {}
+    earlier = json.loads(path.read_text())
+    shared = {key: earlier[key] for key in ("command", "machine") if key in earlier}
+    return {study: {**shared, **entry} for study, entry in earlier.get("studies", {}).items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rounds", type=int, default=8, help="timed decisions of each variant (median reported)")
@@ -154,16 +168,18 @@ def main() -> None:
     parser.add_argument("--learners", nargs="+", choices=sorted(variants()), default=list(variants()))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    record = {
-        "command": f"python -m experiments.bench_decision --rounds {args.rounds}"
-        + (f" --studies {' '.join(args.studies)}" if args.studies != list(SCENARIOS) else "")
-        + (f" --learners {' '.join(args.learners)}" if args.learners != list(variants()) else ""),
-        "machine": machine_info("cpu"),
-        "studies": {study: scenario(study, args.rounds, args.learners) for study in args.studies},
+    command = f"python -m experiments.bench_decision --rounds {args.rounds} --studies {' '.join(args.studies)}" + (
+        f" --learners {' '.join(args.learners)}" if args.learners != list(variants()) else ""
+    )
+    machine = machine_info("cpu")
+    measured = {
+        study: {"command": command, "machine": machine, **scenario(study, args.rounds, args.learners)}
+        for study in args.studies
     }
+    record = {"studies": {**earlier_studies(args.out), **measured}}
     header = f"{'study':28s} {'policy':14s} {'ms/decision':>12s} {'planner/policy':>15s} {'network ms':>11s} {'planner/network':>16s}"
     print(header)
-    for study, result in record["studies"].items():
+    for study, result in measured.items():
         print(f"{study:28s} {'mpc':14s} {result['planner']['ms_per_decision']:12.1f}")
         for name, row in result["learners"].items():
             print(

@@ -128,10 +128,16 @@ def test_bench_decision_times_the_planner_and_each_learner_on_one_state(tmp_path
     from uavbls.planner import MpcConfig
 
     out = tmp_path / "decision.json"
+    # an entry of another study, written before entries named their own command: kept, not re-measured
+    earlier = {"command": "an earlier command", "machine": {"cpu_count": 2}, "studies": {"other": {"episodes": 3}}}
+    out.write_text(json.dumps(earlier))
     args = ["--studies", "readme-default", "--learners", "sac_pp", "td3", "--rounds", "2", "--out", str(out)]
     result = run_script("bench_decision.py", *args)
     assert result.returncode == 0, result.stderr[-2000:]
-    study = json.loads(out.read_text())["studies"]["readme-default"]
+    studies = json.loads(out.read_text())["studies"]
+    assert studies["other"] == {"command": "an earlier command", "machine": {"cpu_count": 2}, "episodes": 3}
+    study = studies["readme-default"]
+    assert "--studies readme-default" in study["command"] and study["machine"]["torch_threads"] == 1
     mpc = MpcConfig()
     # the planner forks every episode into its samples over its horizon, once per iteration
     assert study["planner"]["slots_per_decision"] == study["episodes"] * mpc.samples * mpc.horizon * mpc.iterations
