@@ -2,7 +2,7 @@
 episodes first reaches Greedy at full power and the planned Tour, for each of our five learners in
 its ``regime=parallel`` settings, next to Stable-Baselines3's SAC and PPO on the Gymnasium view.
 
-``python -m experiments.bench_quality [--budget-s 300] [--parallel 2] [--learners ...] [--out FILE]``
+``python -m experiments.bench_quality [--budget-s 300] [--parallel 2] [--launcher joblib] [--learners ...] [--out FILE]``
 (``--quick``: 8-second budgets, a smoke run)
 
 **One search, the same for every learner.** Each learner (ours and SB3's) gets the same grid of
@@ -23,10 +23,13 @@ and is compared with Greedy at full power and the Tour evaluated on those same e
   epochs of 64), on ``gymnasium.make("uavbls/UavBls-v0", config=<the same env config>)``,
   evaluated every ``--sb3-eval-every-s`` seconds of training with its deterministic policy
   (``policy._predict``, squashed or clipped into the action box as ``predict`` does).
-Each run is a fresh process (as a fresh ``python -m uavbls.train`` would be), ``threads=1``
-(our default), ``--parallel`` of them at once: on the 2-core CPU that is one core per run, the
-same for every learner. The JSON is rewritten after every run and read back at start, so an
-interrupted benchmark keeps what it measured and runs only what is missing.
+Each run is a fresh process (``python -m experiments.bench_quality --trial <learner/point/seed>``,
+as a fresh ``python -m uavbls.train`` would be), ``threads=1`` (our default), dispatched by
+Hydra's ``--launcher`` (``uavbls.launch``: ``joblib`` with ``--parallel`` lanes by default; on the
+2-core CPU that is one core per run, the same for every learner). Each trial writes its own JSON
+into ``--work-dir`` as it ends; the results file is rebuilt from them after every dispatch and
+read back at start, so an interrupted benchmark keeps what it measured and runs only what is
+missing.
 
 Needs ``pip install -e ".[bench]"`` (Stable-Baselines3).
 """
@@ -38,10 +41,10 @@ import json
 import statistics
 import subprocess
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
+
+from uavbls.launch import LAUNCHERS
 
 OBJECTIVE = "eval/episode_reward"
 OURS = ("sac_pp", "sac", "td3", "tqc", "ppo")
@@ -186,6 +189,18 @@ def chosen_point(runs: dict[str, dict[str, Any]], learner: str, points: list[str
     return max(points, key=lambda p: plateau(scores[p]["curve"]))
 
 
+def parse_key(trial: str) -> tuple[str, str, int]:
+    """``learner/point/seed`` → its parts, checked."""
+    parts = trial.split("/")
+    if len(parts) != 3 or parts[0] not in (*OURS, *SB3_LEARNERS) or parts[1] not in GRID or not parts[2].isdigit():
+        raise ValueError(f"--trial {trial!r} is invalid: write learner/point/seed, e.g. sac_pp/rich/0")
+    return parts[0], parts[1], int(parts[2])
+
+
+def trial_file(work_dir: Path, trial: str) -> Path:
+    return work_dir / "trials" / f"{trial.replace('/', '-')}.json"
+
+
 def key(learner: str, point: str, seed: int) -> str:
     return f"{learner}/{point}/{seed}"
 
@@ -266,7 +281,13 @@ def main() -> None:
     parser.add_argument(
         "--sb3-eval-every-s", type=float, default=20.0, help="SB3: training seconds between evaluations"
     )
-    parser.add_argument("--parallel", type=int, default=2, help="runs at once, each a fresh process on one thread")
+    parser.add_argument("--parallel", type=int, default=2, help="joblib lanes: runs at once, each a fresh process")
+    parser.add_argument("--launcher", default="joblib", choices=LAUNCHERS, help="the Hydra launcher of the trials")
+    parser.add_argument(
+        "--work-dir", type=Path, default=Path("outputs/bench_quality"), help="each trial's JSON and log (not in git)"
+    )
+    parser.add_argument("--trial", help=argparse.SUPPRESS)  # one job of a dispatch: learner/point/seed
+    parser.add_argument("--trial-out", type=Path, help=argparse.SUPPRESS)  # where that job writes its record
     parser.add_argument("--out", type=Path, default=Path("experiments/results/bench_quality.json"))
     parser.add_argument("--quick", action="store_true", help="a smoke run: 8 s budgets, seed 1 after seed 0")
     args = parser.parse_args()
@@ -274,8 +295,18 @@ def main() -> None:
         args.budget_s, args.seeds, args.sb3_eval_every_s = 8.0, [1], 4.0
     if 0 in args.seeds:
         parser.error("--seeds: seed 0 is the grid's seed; give the others")
+    if args.trial is not None:  # a job of the dispatch below: one trial, its record to --trial-out
+        try:
+            learner, point, seed = parse_key(args.trial)
+        except ValueError as error:
+            parser.error(str(error))
+        record = run_job(learner, point, seed, args.budget_s, args.sb3_eval_every_s)
+        args.trial_out.parent.mkdir(parents=True, exist_ok=True)
+        args.trial_out.write_text(json.dumps(record, indent=1) + "\n")
+        return
 
     from uavbls.benchmarking import machine_info, write_json
+    from uavbls.launch import launch, write_plan
 
     results: dict[str, Any] = json.loads(args.out.read_text()) if args.out.exists() else {"runs": {}}
     if results.get("budget_s", args.budget_s) != args.budget_s:
@@ -294,6 +325,7 @@ def main() -> None:
         + " ".join(
             f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
             for k, v in vars(args).items()
+            if k not in ("trial", "trial_out")
         ),
     )
 
@@ -304,22 +336,37 @@ def main() -> None:
                 jobs += [(learner, point, s) for s in args.seeds]
         return [job for job in jobs if key(*job) not in results["runs"]]
 
-    running: dict[Future, tuple[str, str, int]] = {}
-    with ProcessPoolExecutor(args.parallel, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
-        while True:
-            for job in pending():
-                if len(running) < args.parallel and job not in running.values():
-                    print(f"start {key(*job)}", flush=True)
-                    running[pool.submit(run_job, *job, args.budget_s, args.sb3_eval_every_s)] = job
-            if not running:
-                break
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in done:
-                job = running.pop(future)
-                results["runs"][key(*job)] = future.result()
-                rows = learner_rows(results, args.seeds)
-                results["rows"], results["speedups"] = rows, speedups(rows, args.budget_s)
-                write_json(args.out, results)
+    def collect() -> None:
+        """Every finished trial's JSON of the work folder into the results file."""
+        for job in pending():
+            if (path := trial_file(args.work_dir, key(*job))).exists():
+                results["runs"][key(*job)] = json.loads(path.read_text())
+        rows = learner_rows(results, args.seeds)
+        results["rows"], results["speedups"] = rows, speedups(rows, args.budget_s)
+        write_json(args.out, results)
+
+    # Two dispatches at most: the grid on seed 0, then the chosen point's other seeds.
+    collect()
+    while jobs := pending():
+        names = [key(*job) for job in jobs]
+        print("start " + " ".join(names), flush=True)
+        calls = {
+            name: {
+                "module": "experiments.bench_quality",
+                "args": [
+                    f"--trial={name}",
+                    f"--budget-s={args.budget_s}",
+                    f"--sb3-eval-every-s={args.sb3_eval_every_s}",
+                    f"--trial-out={trial_file(args.work_dir, name).resolve()}",
+                ],
+            }
+            for name in names
+        }
+        plan = write_plan(args.work_dir / "plan.json", args.work_dir.resolve(), calls, threads=1)
+        try:
+            launch(plan, names, launcher=args.launcher, jobs=args.parallel)
+        finally:
+            collect()  # what finished is kept, even when another trial failed
     print(format_table(results["rows"], args.budget_s))
     print(json.dumps(results["speedups"], indent=1))
 

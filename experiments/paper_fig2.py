@@ -45,6 +45,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from uavbls.baselines import make_baseline
 from uavbls.envs import UavBlsEnv
 from uavbls.golden import GOLDEN_FILE, read_golden
+from uavbls.launch import LAUNCHERS
 from uavbls.plots import plot_trajectory
 from uavbls.scoring import evaluate, reward_upper_bound
 from uavbls.stats import (
@@ -56,7 +57,7 @@ from uavbls.stats import (
     stratified_bootstrap_ci,
 )
 from uavbls.store import digest, git_commit, read_record, read_study, run_key, stale_reason, write_record
-from uavbls.study import LAUNCHERS, compose_config, compose_train_config, dispatch, write_plan
+from uavbls.study import compose_config, compose_train_config, dispatch, write_plan
 
 log = logging.getLogger("paper_fig2")
 REPO = Path(__file__).resolve().parents[1]

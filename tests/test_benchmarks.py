@@ -59,6 +59,7 @@ def test_bench_quality_quick_runs_the_grid_then_the_chosen_point_against_sb3(tmp
     pytest.importorskip("stable_baselines3", reason="an optional benchmark dependency (pip install -e '.[bench]')")
     out = tmp_path / "quality.json"
     args = ["-m", "experiments.bench_quality", "--quick", "--learners", "ppo", "sb3_sac", "--out", str(out)]
+    args += ["--work-dir", str(tmp_path / "work")]
     result = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=400)
     assert result.returncode == 0, result.stderr[-2000:]
     record = json.loads(out.read_text())
@@ -73,6 +74,9 @@ def test_bench_quality_quick_runs_the_grid_then_the_chosen_point_against_sb3(tmp
     for run in record["runs"].values():
         # Every run is held to the same references on its own episodes, and has a curve to judge.
         assert run["references"]["tour"] > run["references"]["random"] and run["curve"]
+    # Every trial ran as a job of Hydra's joblib launcher and left its own record.
+    assert "python -m uavbls.launch -m" in (tmp_path / "work" / "logs" / "dispatch.log").read_text()
+    assert len(list((tmp_path / "work" / "trials").glob("*.json"))) == len(record["runs"])
     # A second start finds every run done and trains nothing.
     again = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and "start " not in again.stdout

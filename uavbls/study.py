@@ -6,9 +6,9 @@ store folder and the committed golden fingerprints. It then launches
 
     python -m uavbls.study -m plan=<plan.json> run=<name>,<name>,... hydra/launcher=<launcher>
 
-so that Hydra's launcher plugins spread the runs: ``joblib`` over local lanes, ``submitit_local``
-over a local pool, ``submitit_slurm`` (``conf/hydra/launcher/slurm_cluster.yaml``) over a SLURM
-cluster. Each job trains or reuses its one run (:func:`train_or_reuse`): a record in the store
+so that Hydra's launcher plugins spread the runs (``uavbls.launch``): ``joblib`` over local lanes,
+``submitit_local`` over a local pool, ``submitit_slurm`` (``conf/hydra/launcher/slurm_cluster.yaml``)
+over a SLURM cluster. Each job trains or reuses its one run (:func:`train_or_reuse`): a record in the store
 whose key and golden fingerprint match is kept; otherwise the run trains (resuming its own
 unfinished folder, whose name carries the key), is scored on the held-out episodes and writes
 its record, and drops its checkpoint's replay buffer (the policy stays, so the run can be
@@ -20,10 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -38,10 +35,10 @@ from hydra.core.singleton import Singleton
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from uavbls.conf import CONF_DIR
+from uavbls.launch import multirun, run_module
 from uavbls.store import eval_curve, read_record, run_key, stale_reason, write_record
 
 log = logging.getLogger("uavbls.study")
-LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
 
 
 def compose_config(config_dir: Path, name: str, overrides: list[str]) -> DictConfig:
@@ -78,21 +75,6 @@ def write_plan(path: Path, plan: dict[str, Any]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(plan, indent=1) + "\n")
     return path
-
-
-def run_module(module: str, args: list[str], *, threads: int, log_path: Path, timeout_s: float | None = None) -> None:
-    """``python -m <module> <args>`` with ``threads`` torch threads, its output in ``log_path``."""
-    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "WANDB_SILENT": "true"}
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(log_path, "a") as out:
-        out.write(f"$ python -m {module} {' '.join(args)}\n")
-        out.flush()
-        result = subprocess.run(
-            [sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT, env=env, timeout=timeout_s
-        )
-    if result.returncode != 0:
-        tail = log_path.read_text()[-2000:]
-        raise RuntimeError(f"python -m {module} failed (exit {result.returncode}); see {log_path}:\n{tail}")
 
 
 # ---------------------------------------------------------------------------- one job
@@ -193,24 +175,17 @@ def dispatch(
     launcher_overrides: list[str] | None = None,
     log_path: Path | None = None,
 ) -> None:
-    """Run every named job of the plan through ``hydra/launcher=<launcher>`` and wait for them."""
-    if launcher not in LAUNCHERS:
-        raise ValueError(f"launcher={launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
-    if not names:
-        return
-    plan = json.loads(plan_path.read_text())
-    sweep_dir = Path(plan["work_dir"]) / "launcher"
-    args = [
-        "-m",
-        f"plan={plan_path}",
-        f"run={','.join(names)}",
-        f"hydra.sweep.dir={sweep_dir}",
-        *([f"hydra/launcher={launcher}"] if launcher != "basic" else []),
-        *([f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else []),
-        *(launcher_overrides or []),
-    ]
-    log_path = log_path or Path(plan["work_dir"]) / "logs" / "dispatch.log"
-    run_module("uavbls.study", args, threads=int(plan["threads"]), log_path=log_path)
+    """Run every named run of the plan through ``hydra/launcher=<launcher>`` and wait for them."""
+    multirun(
+        "uavbls.study",
+        plan_path,
+        "run",
+        names,
+        launcher=launcher,
+        jobs=jobs,
+        launcher_overrides=launcher_overrides,
+        log_path=log_path,
+    )
 
 
 # ---------------------------------------------------------------------------- the Hydra app

@@ -1,0 +1,133 @@
+"""Jobs spread by Hydra's launcher plugins: the one way this project runs many processes at once.
+
+A caller writes a *plan* (JSON) naming its jobs and launches a Hydra app over them as a multirun,
+
+    python -m <app> -m plan=<plan.json> <key>=<name>,<name>,... hydra/launcher=<launcher>
+
+so that ``joblib`` spreads them over local lanes, ``submitit_local`` over a local pool and
+``submitit_slurm`` (``conf/hydra/launcher/slurm_cluster.yaml``) over a SLURM cluster. Two apps use
+it: ``uavbls.study`` (a study's runs, trained or reused through the results store) and this
+module's own, for jobs that are plain module calls (``experiments.bench_quality``'s wall-clock
+trials): each job of its plan is ``{"module": ..., "args": [...]}`` and runs as a fresh
+``python -m <module> <args>`` process, its output in ``<work_dir>/logs/<name>.log``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig
+
+log = logging.getLogger("uavbls.launch")
+LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
+
+
+def run_module(module: str, args: list[str], *, threads: int, log_path: Path, timeout_s: float | None = None) -> None:
+    """``python -m <module> <args>`` with ``threads`` torch threads, its output in ``log_path``."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "WANDB_SILENT": "true"}
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "a") as out:
+        out.write(f"$ python -m {module} {' '.join(args)}\n")
+        out.flush()
+        result = subprocess.run(
+            [sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT, env=env, timeout=timeout_s
+        )
+    if result.returncode != 0:
+        tail = log_path.read_text()[-2000:]
+        raise RuntimeError(f"python -m {module} failed (exit {result.returncode}); see {log_path}:\n{tail}")
+
+
+def multirun(
+    app: str,
+    plan_path: Path,
+    key: str,
+    names: list[str],
+    *,
+    launcher: str = "joblib",
+    jobs: int = 2,
+    launcher_overrides: list[str] | None = None,
+    log_path: Path | None = None,
+) -> None:
+    """Run Hydra app ``app`` once per name (``<key>=<name>``) of the plan through
+    ``hydra/launcher=<launcher>``, ``jobs`` lanes for joblib, and wait for every job."""
+    if launcher not in LAUNCHERS:
+        raise ValueError(f"launcher={launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
+    if not names:
+        return
+    plan = json.loads(plan_path.read_text())
+    args = [
+        "-m",
+        f"plan={plan_path}",
+        f"{key}={','.join(names)}",
+        f"hydra.sweep.dir={Path(plan['work_dir']) / 'launcher'}",
+        *([f"hydra/launcher={launcher}"] if launcher != "basic" else []),
+        *([f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else []),
+        *(launcher_overrides or []),
+    ]
+    log_path = log_path or Path(plan["work_dir"]) / "logs" / "dispatch.log"
+    run_module(app, args, threads=int(plan["threads"]), log_path=log_path)
+
+
+# ---------------------------------------------------------------------------- plain module jobs
+def write_plan(path: Path, work_dir: Path, jobs: dict[str, dict[str, Any]], *, threads: int = 1) -> Path:
+    """A plan of module calls: ``jobs`` maps each name to ``{"module": str, "args": [str, ...]}``."""
+    for name, spec in jobs.items():
+        if not isinstance(spec.get("module"), str) or not all(isinstance(a, str) for a in spec.get("args", [])):
+            raise ValueError(f"job {name!r} needs a 'module' name and a list of string 'args', got {spec!r}")
+        if "," in name:
+            raise ValueError(f"job name {name!r} holds a comma: Hydra's multirun would split it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"work_dir": str(work_dir), "threads": threads, "jobs": jobs}, indent=1) + "\n")
+    return path
+
+
+def launch(
+    plan_path: Path,
+    names: list[str],
+    *,
+    launcher: str = "joblib",
+    jobs: int = 2,
+    launcher_overrides: list[str] | None = None,
+) -> None:
+    """Run the named module calls of a plan (:func:`write_plan`), each a fresh process."""
+    multirun(
+        "uavbls.launch", plan_path, "job", names, launcher=launcher, jobs=jobs, launcher_overrides=launcher_overrides
+    )
+
+
+@dataclass
+class LaunchJobConfig:
+    """Arguments of ``python -m uavbls.launch``: one job per ``job`` of a multirun over job names."""
+
+    plan: str = MISSING  # the plan (JSON) of module calls, written by write_plan
+    job: str = MISSING  # the name of the call this job runs
+
+
+ConfigStore.instance().store(name="launch_job_schema", node=LaunchJobConfig)
+
+
+@hydra.main(config_path="pkg://uavbls.conf", config_name="launch_job", version_base="1.3")
+def main(cfg: DictConfig) -> str:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", force=True)
+    plan = json.loads(Path(cfg.plan).read_text())
+    name = str(cfg.job)
+    if name not in plan["jobs"]:
+        raise KeyError(f"job {name!r} is not in the plan {cfg.plan} (its jobs: {', '.join(plan['jobs'])})")
+    spec = plan["jobs"][name]
+    log_path = Path(plan["work_dir"]) / "logs" / f"{name.replace('/', '_')}.log"
+    log.info("%s: python -m %s %s", name, spec["module"], " ".join(spec["args"]))
+    run_module(spec["module"], list(spec["args"]), threads=int(plan["threads"]), log_path=log_path)
+    return name
+
+
+if __name__ == "__main__":
+    main()
