@@ -1220,7 +1220,48 @@ def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
             f"{100 * m['data_bits'] / mine['data_bits']:.0f} % | {100 * m['fairness'] / mine['fairness']:.0f} % | "
             f"{100 * m[COLLECTED_SHARE]:.0f} % | {ratio} |"
         )
-    return [*lines, ""]
+    return [*lines, "", planner_aim(result, mine[OBJECTIVE], timed), ""]
+
+
+def planner_aim(result: dict[str, Any], planner_reward: float, timed: dict[str, Any] | None) -> str:
+    """[PLANNER]'s aim, computed: a learner whose mean held-out reward is at or above the planner's
+    while its decision (its bare network, as deployed) takes at most a thousandth of the planner's."""
+    stats = result["stats"]
+    learners = [p for p in result["policies"] if p.kind == "learning"]
+    if not learners:
+        return "The aim (a learner at or above the planner at a thousandth of its decision time): no learner yet."
+    reward = {p.id: stats["means"][p.id][OBJECTIVE]["estimate"] for p in learners}
+    speed = {
+        p.id: timed["learners"][p.id]["planner_over_network"] for p in learners if timed and p.id in timed["learners"]
+    }
+    label = {p.id: p.label for p in learners}
+    at_or_above = [i for i in reward if reward[i] >= planner_reward]
+    met = [i for i in at_or_above if speed.get(i, 0.0) >= 1000.0]
+    head = (
+        "The aim (a learner at or above the planner at a thousandth of its decision time, through its bare network; "
+        "means over runs and episodes)"
+    )
+    if met:
+        return (
+            f"{head}: **met** by "
+            + ", ".join(
+                f"{label[i]} ({100 * reward[i] / planner_reward:.0f} % of the planner's reward, {speed[i]:.0f}× faster)"
+                for i in met
+            )
+            + "."
+        )
+    best = max(reward, key=reward.get)
+    if at_or_above:
+        why = ", ".join(
+            f"{label[i]} ({100 * reward[i] / planner_reward:.0f} %) decides "
+            + (f"only {speed[i]:.0f}× faster" if i in speed else "at an unmeasured speed")
+            for i in at_or_above
+        )
+        return f"{head}: **not met**: at or above the planner, {why}."
+    return (
+        f"{head}: **not met**: the best learner, {label[best]}, reaches "
+        f"{100 * reward[best] / planner_reward:.0f} % of the planner's reward."
+    )
 
 
 def headline(result: dict[str, Any], cfg: Fig2Config) -> list[str]:

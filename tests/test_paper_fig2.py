@@ -210,3 +210,23 @@ def test_the_paper_claims_are_checked_on_the_metric_each_is_stated_for():
     only_sac_pp = [p for p in policies if p.id in ("sac_pp", "tour")]
     partial = paper_claims(only_sac_pp, stats, {"policies": {"sac_pp": speed["policies"]["sac_pp"]}})
     assert [c["holds"] for c in partial].count(None) == len(partial) - 1  # all but "above the non-learning schemes"
+
+
+def test_the_planner_aim_is_met_only_at_or_above_the_planner_and_a_thousand_times_faster():
+    from types import SimpleNamespace
+
+    from experiments.paper_fig2 import OBJECTIVE, planner_aim
+
+    def result(rewards: dict[str, float]) -> dict:
+        policies = [SimpleNamespace(id=i, label=i.upper(), kind="learning") for i in rewards]
+        stats = {"means": {i: {OBJECTIVE: {"estimate": r}} for i, r in rewards.items()}}
+        return {"policies": policies, "stats": stats}
+
+    timed = {"learners": {"a": {"planner_over_network": 1200.0}, "b": {"planner_over_network": 300.0}}}
+    # a: 110 % and 1200× faster meets it; b: above the planner but only 300× faster does not
+    assert "**met** by A (110 %" in planner_aim(result({"a": 110.0, "b": 120.0}), 100.0, timed)
+    assert "**not met**: at or above the planner, B (120 %) decides only 300× faster" in planner_aim(
+        result({"a": 90.0, "b": 120.0}), 100.0, timed
+    )
+    assert "the best learner, A, reaches 90 %" in planner_aim(result({"a": 90.0, "b": 80.0}), 100.0, timed)
+    assert "at an unmeasured speed" in planner_aim(result({"a": 101.0}), 100.0, None)
