@@ -2,7 +2,7 @@
 episodes first reaches Greedy at full power and the planned Tour, for each of our five learners in
 its ``regime=parallel`` settings, next to Stable-Baselines3's SAC and PPO on the Gymnasium view.
 
-``python -m experiments.bench_quality [--budget-s 300] [--parallel 2] [--launcher joblib] [--learners ...] [--out FILE]``
+``python -m experiments.bench_quality [--budget-s 300] [--parallel 2] [--launcher joblib] [--work-dir DIR] [--learners ...] [--out FILE]``
 (``--quick``: 8-second budgets, a smoke run)
 
 **One search, the same for every learner.** Each learner (ours and SB3's) gets the same grid of
@@ -197,8 +197,10 @@ def parse_key(trial: str) -> tuple[str, str, int]:
     return parts[0], parts[1], int(parts[2])
 
 
-def trial_file(work_dir: Path, trial: str) -> Path:
-    return work_dir / "trials" / f"{trial.replace('/', '-')}.json"
+def trial_file(work_dir: Path, trial: str, budget_s: float) -> Path:
+    """Where a trial's job writes its record: a folder per budget, so a trial of another budget
+    (an earlier ``--quick`` run, say) is never taken for this one."""
+    return work_dir / "trials" / f"budget-{budget_s:g}s" / f"{trial.replace('/', '-')}.json"
 
 
 def key(learner: str, point: str, seed: int) -> str:
@@ -300,13 +302,17 @@ def main() -> None:
             learner, point, seed = parse_key(args.trial)
         except ValueError as error:
             parser.error(str(error))
+        if args.trial_out is None:
+            parser.error("--trial needs --trial-out, the file its record goes to")
         record = run_job(learner, point, seed, args.budget_s, args.sb3_eval_every_s)
         args.trial_out.parent.mkdir(parents=True, exist_ok=True)
-        args.trial_out.write_text(json.dumps(record, indent=1) + "\n")
+        partial = args.trial_out.with_suffix(".partial")
+        partial.write_text(json.dumps(record, indent=1) + "\n")
+        partial.replace(args.trial_out)  # whole or absent: a restart never reads half a record
         return
 
     from uavbls.benchmarking import machine_info, write_json
-    from uavbls.launch import launch, write_plan
+    from uavbls.launch import launch, write_call_plan
 
     results: dict[str, Any] = json.loads(args.out.read_text()) if args.out.exists() else {"runs": {}}
     if results.get("budget_s", args.budget_s) != args.budget_s:
@@ -337,10 +343,15 @@ def main() -> None:
         return [job for job in jobs if key(*job) not in results["runs"]]
 
     def collect() -> None:
-        """Every finished trial's JSON of the work folder into the results file."""
-        for job in pending():
-            if (path := trial_file(args.work_dir, key(*job))).exists():
-                results["runs"][key(*job)] = json.loads(path.read_text())
+        """Every finished trial's JSON of the work folder into the results file (a chosen point's
+        seeds become pending once its grid is in, hence the loop)."""
+        while found := [
+            (key(*job), path)
+            for job in pending()
+            if (path := trial_file(args.work_dir, key(*job), args.budget_s)).exists()
+        ]:
+            for name, path in found:
+                results["runs"][name] = json.loads(path.read_text())
         rows = learner_rows(results, args.seeds)
         results["rows"], results["speedups"] = rows, speedups(rows, args.budget_s)
         write_json(args.out, results)
@@ -357,16 +368,19 @@ def main() -> None:
                     f"--trial={name}",
                     f"--budget-s={args.budget_s}",
                     f"--sb3-eval-every-s={args.sb3_eval_every_s}",
-                    f"--trial-out={trial_file(args.work_dir, name).resolve()}",
+                    f"--trial-out={trial_file(args.work_dir, name, args.budget_s).resolve()}",
                 ],
             }
             for name in names
         }
-        plan = write_plan(args.work_dir / "plan.json", args.work_dir.resolve(), calls, threads=1)
+        plan = write_call_plan(args.work_dir.resolve() / "plan.json", args.work_dir.resolve(), calls, threads=1)
         try:
             launch(plan, names, launcher=args.launcher, jobs=args.parallel)
         finally:
             collect()  # what finished is kept, even when another trial failed
+        if missing := [name for name in names if name not in results["runs"]]:
+            raise SystemExit(f"the launcher returned, but trials {missing} wrote no record in {args.work_dir}")
+
     print(format_table(results["rows"], args.budget_s))
     print(json.dumps(results["speedups"], indent=1))
 

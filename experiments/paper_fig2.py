@@ -1230,6 +1230,8 @@ def planner_aim(result: dict[str, Any], planner_reward: float, timed: dict[str, 
     learners = [p for p in result["policies"] if p.kind == "learning"]
     if not learners:
         return "The aim (a learner at or above the planner at a thousandth of its decision time): no learner yet."
+    if planner_reward <= 0:
+        return "The aim (a learner at or above the planner at a thousandth of its decision time): the planner's reward is not positive, so shares of it mean nothing here."
     reward = {p.id: stats["means"][p.id][OBJECTIVE]["estimate"] for p in learners}
     speed = {
         p.id: timed["learners"][p.id]["planner_over_network"] for p in learners if timed and p.id in timed["learners"]

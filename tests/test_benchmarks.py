@@ -76,7 +76,7 @@ def test_bench_quality_quick_runs_the_grid_then_the_chosen_point_against_sb3(tmp
         assert run["references"]["tour"] > run["references"]["random"] and run["curve"]
     # Every trial ran as a job of Hydra's joblib launcher and left its own record.
     assert "python -m uavbls.launch -m" in (tmp_path / "work" / "logs" / "dispatch.log").read_text()
-    assert len(list((tmp_path / "work" / "trials").glob("*.json"))) == len(record["runs"])
+    assert len(list((tmp_path / "work" / "trials").glob("budget-*s/*.json"))) == len(record["runs"])
     # A second start finds every run done and trains nothing.
     again = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and "start " not in again.stdout

@@ -5,7 +5,8 @@ A caller writes a *plan* (JSON) naming its jobs and launches a Hydra app over th
     python -m <app> -m plan=<plan.json> <key>=<name>,<name>,... hydra/launcher=<launcher>
 
 so that ``joblib`` spreads them over local lanes, ``submitit_local`` over a local pool and
-``submitit_slurm`` (``conf/hydra/launcher/slurm_cluster.yaml``) over a SLURM cluster. Two apps use
+``slurm_cluster`` (``conf/hydra/launcher/slurm_cluster.yaml``, submitit's SLURM launcher with this
+project's settings; ``submitit_slurm`` is the plugin's own) over a SLURM cluster. Two apps use
 it: ``uavbls.study`` (a study's runs, trained or reused through the results store) and this
 module's own, for jobs that are plain module calls (``experiments.bench_quality``'s wall-clock
 trials): each job of its plan is ``{"module": ..., "args": [...]}`` and runs as a fresh
@@ -17,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -29,6 +31,23 @@ from omegaconf import MISSING, DictConfig
 
 log = logging.getLogger("uavbls.launch")
 LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
+# A job name is one value of a Hydra sweep: a plain word (never a number, null or true) with no
+# character that Hydra's override grammar reads as syntax.
+JOB_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_./-]*")
+
+
+def check_job_names(names: list[str]) -> None:
+    for name in names:
+        if not JOB_NAME.fullmatch(name) or name.lower() in ("null", "true", "false"):
+            raise ValueError(f"job name {name!r} is invalid: use letters, digits and _ . / - , starting with a letter")
+
+
+def quoted(path: Path) -> str:
+    """A path as one quoted value of a Hydra override (commas, '=' or brackets in it stay literal)."""
+    text = str(path)
+    if "'" in text or "\\" in text:
+        raise ValueError(f"path {text!r} holds a quote or backslash, which a Hydra override cannot carry")
+    return f"'{text}'"
 
 
 def run_module(module: str, args: list[str], *, threads: int, log_path: Path, timeout_s: float | None = None) -> None:
@@ -63,12 +82,13 @@ def multirun(
         raise ValueError(f"launcher={launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
     if not names:
         return
+    check_job_names(names)
     plan = json.loads(plan_path.read_text())
     args = [
         "-m",
-        f"plan={plan_path}",
+        f"plan={quoted(plan_path.resolve())}",
         f"{key}={','.join(names)}",
-        f"hydra.sweep.dir={Path(plan['work_dir']) / 'launcher'}",
+        f"hydra.sweep.dir={quoted(Path(plan['work_dir']).resolve() / 'launcher')}",
         *([f"hydra/launcher={launcher}"] if launcher != "basic" else []),
         *([f"hydra.launcher.n_jobs={jobs}"] if launcher == "joblib" else []),
         *(launcher_overrides or []),
@@ -78,13 +98,12 @@ def multirun(
 
 
 # ---------------------------------------------------------------------------- plain module jobs
-def write_plan(path: Path, work_dir: Path, jobs: dict[str, dict[str, Any]], *, threads: int = 1) -> Path:
+def write_call_plan(path: Path, work_dir: Path, jobs: dict[str, dict[str, Any]], *, threads: int = 1) -> Path:
     """A plan of module calls: ``jobs`` maps each name to ``{"module": str, "args": [str, ...]}``."""
+    check_job_names(list(jobs))
     for name, spec in jobs.items():
         if not isinstance(spec.get("module"), str) or not all(isinstance(a, str) for a in spec.get("args", [])):
             raise ValueError(f"job {name!r} needs a 'module' name and a list of string 'args', got {spec!r}")
-        if "," in name:
-            raise ValueError(f"job name {name!r} holds a comma: Hydra's multirun would split it")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"work_dir": str(work_dir), "threads": threads, "jobs": jobs}, indent=1) + "\n")
     return path
@@ -98,7 +117,7 @@ def launch(
     jobs: int = 2,
     launcher_overrides: list[str] | None = None,
 ) -> None:
-    """Run the named module calls of a plan (:func:`write_plan`), each a fresh process."""
+    """Run the named module calls of a plan (:func:`write_call_plan`), each a fresh process."""
     multirun(
         "uavbls.launch", plan_path, "job", names, launcher=launcher, jobs=jobs, launcher_overrides=launcher_overrides
     )
@@ -108,7 +127,7 @@ def launch(
 class LaunchJobConfig:
     """Arguments of ``python -m uavbls.launch``: one job per ``job`` of a multirun over job names."""
 
-    plan: str = MISSING  # the plan (JSON) of module calls, written by write_plan
+    plan: str = MISSING  # the plan (JSON) of module calls, written by write_call_plan
     job: str = MISSING  # the name of the call this job runs
 
 
@@ -123,7 +142,7 @@ def main(cfg: DictConfig) -> str:
     if name not in plan["jobs"]:
         raise KeyError(f"job {name!r} is not in the plan {cfg.plan} (its jobs: {', '.join(plan['jobs'])})")
     spec = plan["jobs"][name]
-    log_path = Path(plan["work_dir"]) / "logs" / f"{name.replace('/', '_')}.log"
+    log_path = Path(plan["work_dir"]) / "logs" / f"{name.replace('/', '-')}.log"
     log.info("%s: python -m %s %s", name, spec["module"], " ".join(spec["args"]))
     run_module(spec["module"], list(spec["args"]), threads=int(plan["threads"]), log_path=log_path)
     return name

@@ -7,7 +7,7 @@ store folder and the committed golden fingerprints. It then launches
     python -m uavbls.study -m plan=<plan.json> run=<name>,<name>,... hydra/launcher=<launcher>
 
 so that Hydra's launcher plugins spread the runs (``uavbls.launch``): ``joblib`` over local lanes,
-``submitit_local`` over a local pool, ``submitit_slurm`` (``conf/hydra/launcher/slurm_cluster.yaml``)
+``submitit_local`` over a local pool, ``slurm_cluster`` (``conf/hydra/launcher/slurm_cluster.yaml``)
 over a SLURM cluster. Each job trains or reuses its one run (:func:`train_or_reuse`): a record in the store
 whose key and golden fingerprint match is kept; otherwise the run trains (resuming its own
 unfinished folder, whose name carries the key), is scored on the held-out episodes and writes
