@@ -108,6 +108,10 @@ class Fig2Config:
     baselines: dict[str, BaselineConfig] = field(default_factory=dict)  # non-learning policies, in figure order
     reference: str = "sac_pp"  # the policy whose probability of improvement over each other one is reported
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    # The order the runs are dispatched in: "learner" (each learner's seeds in turn) or "seed"
+    # (every learner's seed s before any learner's next seed, so a study that stops part-way holds
+    # every learner). Which runs, and their numbers, do not depend on it.
+    run_order: str = "learner"
     total_frames: int = MISSING  # environment steps per run (set by the profile): the frame cap
     frame_caps: dict[str, int] = field(
         default_factory=dict
@@ -150,6 +154,8 @@ class Fig2Config:
             raise ValueError(f"observation={self.observation!r} is invalid: must be 'paper' or 'rich'")
         if not self.curve_key.startswith("eval/"):
             raise ValueError(f"curve_key={self.curve_key!r} is invalid: the store keeps the eval/ curves only")
+        if self.run_order not in ("learner", "seed"):
+            raise ValueError(f"run_order={self.run_order!r} is invalid: must be 'learner' or 'seed'")
         if self.curve_axis not in ("frames", "train_s"):
             raise ValueError(f"curve_axis={self.curve_axis!r} is invalid: must be 'frames' or 'train_s'")
         if self.launcher not in LAUNCHERS:
@@ -204,6 +210,8 @@ def plan_runs(cfg: Fig2Config) -> list[Run]:
                 "train.progress=false",
             ]
             runs.append(run)
+    if cfg.run_order == "seed":
+        runs.sort(key=lambda run: cfg.seeds.index(run.seed))  # stable: learners keep their order
     return runs
 
 

@@ -70,6 +70,17 @@ def test_the_converged_profile_stops_runs_at_a_plateau_or_frame_cap_in_either_ob
         compose_fig2(["profile=converged", "observation=markov"])
 
 
+def test_run_order_changes_the_dispatch_order_only():
+    by_learner = plan_runs(compose_fig2(["profile=converged", "seeds=[0,1]"]))
+    by_seed = plan_runs(compose_fig2(["profile=converged", "seeds=[0,1]", "run_order=seed"]))
+    learners = list(dict.fromkeys(run.variant for run in by_learner))
+    assert [run.name for run in by_learner] == [f"{v}_s{s}" for v in learners for s in (0, 1)]
+    assert [run.name for run in by_seed] == [f"{v}_s{s}" for s in (0, 1) for v in learners]
+    assert {r.name: r.overrides for r in by_seed} == {r.name: r.overrides for r in by_learner}
+    with pytest.raises(ValueError, match="run_order='random'"):
+        compose_fig2(["profile=converged", "run_order=random"])
+
+
 def test_learning_curves_hold_a_stopped_runs_last_evaluation():
     from experiments.paper_fig2 import Policy, learning_curves
 
