@@ -1185,7 +1185,7 @@ def store_report(cfg: Fig2Config, overrides: str) -> dict[str, Any] | None:
 
 # ---------------------------------------------------------------------------- docs that cannot drift
 DOC_BLOCK = re.compile(
-    r"(<!-- generated(?: (?P<view>planner|headline))?: python -m experiments\.paper_fig2 (?P<overrides>[^>]*?) -->\n)"
+    r"(<!-- generated(?: (?P<view>planner|headline|states))?: python -m experiments\.paper_fig2 (?P<overrides>[^>]*?) -->\n)"
     r"(?P<body>.*?)(<!-- end generated -->)",
     re.S,
 )
@@ -1306,15 +1306,73 @@ def compose_fig2(overrides: list[str]) -> Fig2Config:
     return config
 
 
+def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Config) -> list[str]:
+    """Each learner on the rich state against the same learner on the paper's state: the two
+    studies share their episodes, baselines and budgets, so the observation is the one difference.
+    P(rich > paper) is rliable's probability of improvement between the two sets of runs, with its
+    stratified bootstrap interval (runs resampled within each held-out episode)."""
+    if paper is None:
+        return ["The paper-state study has no record in the store yet.", ""]
+    planner = rich["stats"]["means"].get(PLANNER, {}).get(OBJECTIVE, {}).get("estimate")
+    by_id = {p.id: p for p in paper["policies"] if p.kind == "learning"}
+    lines = [
+        f"Both studies on the same {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}); rewards are means "
+        "over runs and episodes with their share of the MPC planner's (the planner does not observe, so it is "
+        f"the same in both{f': {planner:+.1f}' if planner else ''}). *P(rich > paper)*: the probability that a "
+        f"run on the rich state outscores one on the paper's, with its {100 * cfg.confidence:.0f} % stratified "
+        "bootstrap interval.",
+        "",
+        "| learner | paper state: runs, reward | rich state: runs, reward | rich − paper | P(rich > paper) |",
+        "|---|---|---|---|---|",
+    ]
+
+    def cell(result: dict[str, Any], p: Policy) -> str:
+        reward = result["stats"]["means"][p.id][OBJECTIVE]["estimate"]
+        share = f" ({100 * reward / planner:.0f} %)" if planner else ""
+        return f"{len(p.runs)}, {reward:+.1f}{share}"
+
+    for p in (p for p in rich["policies"] if p.kind == "learning" and p.id in by_id):
+        q = by_id[p.id]
+        delta = (
+            rich["stats"]["means"][p.id][OBJECTIVE]["estimate"] - paper["stats"]["means"][q.id][OBJECTIVE]["estimate"]
+        )
+        improvement = stratified_bootstrap_ci(
+            p.scores[OBJECTIVE],
+            q.scores[OBJECTIVE],
+            stat=probability_of_improvement,
+            confidence=cfg.confidence,
+            n_boot=cfg.n_boot,
+            rng=cfg.stats_seed,
+        )
+        lines.append(
+            f"| {p.label} | {cell(paper, q)} | {cell(rich, p)} | {delta:+.1f} | "
+            f"{improvement.estimate:.2f} [{improvement.low:.2f}, {improvement.high:.2f}] |"
+        )
+    return [*lines, ""]
+
+
 def render_docs(text: str) -> str:
     """``text`` with every generated block re-rendered from the results store: a block opened by
-    ``<!-- generated: python -m experiments.paper_fig2 <overrides> -->`` holds that study's tables."""
+    ``<!-- generated: python -m experiments.paper_fig2 <overrides> -->`` holds that study's tables
+    (``generated planner``, ``headline`` and ``states`` blocks other views of it)."""
+    reports: dict[str, tuple[Fig2Config, dict[str, Any] | None]] = {}
+
+    def report(overrides: list[str]) -> tuple[Fig2Config, dict[str, Any] | None]:
+        key = " ".join(overrides)  # a page's blocks share each study's analysis
+        if key not in reports:
+            cfg = compose_fig2(overrides)
+            reports[key] = (cfg, store_report(cfg, key))
+        return reports[key]
 
     def block(match: re.Match) -> str:
         overrides = match["overrides"].split()
-        cfg = compose_fig2(overrides)
-        result = store_report(cfg, " ".join(overrides))
-        if result is not None:
+        cfg, result = report(overrides)
+        if result is not None and match["view"] == "states":
+            if cfg.observation != "rich":
+                raise ValueError(f"a states block compares a rich-state study with its paper twin: {match[1]!r}")
+            paper = [o for o in overrides if not o.startswith("observation=")] + ["observation=paper"]
+            body = "\n".join(states_table(result, report(paper)[1], cfg))
+        elif result is not None:
             view = {"planner": planner_table, "headline": headline}.get(match["view"], study_tables)
             body = "\n".join(view(result, cfg))
         else:

@@ -241,3 +241,34 @@ def test_the_planner_aim_is_met_only_at_or_above_the_planner_and_a_thousand_time
     )
     assert "the best learner, A, reaches 90 %" in planner_aim(result({"a": 90.0, "b": 80.0}), 100.0, timed)
     assert "at an unmeasured speed" in planner_aim(result({"a": 101.0}), 100.0, None)
+
+
+def test_the_states_table_compares_each_learner_on_the_same_episodes():
+    from types import SimpleNamespace
+
+    from experiments.paper_fig2 import OBJECTIVE, PLANNER, states_table
+
+    rng = np.random.default_rng(3)
+    rich_scores, paper_scores = rng.normal(300, 20, (3, 4)), rng.normal(250, 20, (2, 4))
+
+    def result(scores, planner=True):
+        policy = SimpleNamespace(
+            id="sac_pp", label="SAC-PP", kind="learning", scores={OBJECTIVE: scores}, runs=[0] * len(scores)
+        )
+        means = {"sac_pp": {OBJECTIVE: {"estimate": float(scores.mean())}}}
+        if planner:
+            means[PLANNER] = {OBJECTIVE: {"estimate": 400.0}}
+        return {"policies": [policy], "stats": {"means": means}}
+
+    cfg = compose_fig2(["profile=converged", "observation=rich"])
+    row = next(
+        line for line in states_table(result(rich_scores), result(paper_scores), cfg) if line.startswith("| SAC-PP")
+    )
+    # P(rich > paper), by hand: per episode, the share of (rich run, paper run) pairs the rich run wins
+    wins = [np.mean([[r > p for p in paper_scores[:, e]] for r in rich_scores[:, e]]) for e in range(4)]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == f"2, {paper_scores.mean():+.1f} ({100 * paper_scores.mean() / 400:.0f} %)"
+    assert cells[2] == f"3, {rich_scores.mean():+.1f} ({100 * rich_scores.mean() / 400:.0f} %)"
+    assert cells[3] == f"{rich_scores.mean() - paper_scores.mean():+.1f}"
+    assert cells[4].startswith(f"{np.mean(wins):.2f} [")
+    assert states_table(result(rich_scores), None, cfg)[0].startswith("The paper-state study has no record")

@@ -15,7 +15,7 @@ from experiments.paper_fig2 import DOC_BLOCK, render_docs
 PAPER, RICH = "profile=converged observation=paper", "profile=converged observation=rich"
 BLOCKS = {
     "README.md": [("headline", "profile=readme")],
-    "docs/results.md": [(None, PAPER), (None, RICH)],
+    "docs/results.md": [(None, PAPER), (None, RICH), ("states", RICH)],
     "docs/algorithms.md": [
         ("planner", "profile=readme"),
         ("planner", PAPER),
