@@ -1322,8 +1322,9 @@ def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Co
         f"run on the rich state outscores one on the paper's, with its {100 * cfg.confidence:.0f} % stratified "
         "bootstrap interval.",
         "",
-        "| learner | paper state: runs, reward | rich state: runs, reward | rich − paper | P(rich > paper) |",
-        "|---|---|---|---|---|",
+        "| learner | paper state: runs, reward | rich state: runs, reward | rich − paper | P(rich > paper) "
+        "| fairness, paper → rich | collected, paper → rich |",
+        "|---|---|---|---|---|---|---|",
     ]
 
     def cell(result: dict[str, Any], p: Policy) -> str:
@@ -1344,9 +1345,14 @@ def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Co
             n_boot=cfg.n_boot,
             rng=cfg.stats_seed,
         )
+        fairness, collected = (
+            [result["stats"]["means"][policy.id][key]["estimate"] for result, policy in ((paper, q), (rich, p))]
+            for key in ("fairness", COLLECTED_SHARE)
+        )
         lines.append(
             f"| {p.label} | {cell(paper, q)} | {cell(rich, p)} | {delta:+.1f} | "
-            f"{improvement.estimate:.2f} [{improvement.low:.2f}, {improvement.high:.2f}] |"
+            f"{improvement.estimate:.2f} [{improvement.low:.2f}, {improvement.high:.2f}] | "
+            f"{fairness[0]:.2f} → {fairness[1]:.2f} | {100 * collected[0]:.0f} % → {100 * collected[1]:.0f} % |"
         )
     return [*lines, ""]
 

@@ -246,7 +246,7 @@ def test_the_planner_aim_is_met_only_at_or_above_the_planner_and_a_thousand_time
 def test_the_states_table_compares_each_learner_on_the_same_episodes():
     from types import SimpleNamespace
 
-    from experiments.paper_fig2 import OBJECTIVE, PLANNER, states_table
+    from experiments.paper_fig2 import COLLECTED_SHARE, OBJECTIVE, PLANNER, states_table
 
     rng = np.random.default_rng(3)
     rich_scores, paper_scores = rng.normal(300, 20, (3, 4)), rng.normal(250, 20, (2, 4))
@@ -255,7 +255,8 @@ def test_the_states_table_compares_each_learner_on_the_same_episodes():
         policy = SimpleNamespace(
             id="sac_pp", label="SAC-PP", kind="learning", scores={OBJECTIVE: scores}, runs=[0] * len(scores)
         )
-        means = {"sac_pp": {OBJECTIVE: {"estimate": float(scores.mean())}}}
+        shares = {"fairness": {"estimate": scores.mean() / 1000}, COLLECTED_SHARE: {"estimate": scores.mean() / 500}}
+        means = {"sac_pp": {OBJECTIVE: {"estimate": float(scores.mean())}, **shares}}
         if planner:
             means[PLANNER] = {OBJECTIVE: {"estimate": 400.0}}
         return {"policies": [policy], "stats": {"means": means}}
@@ -271,4 +272,6 @@ def test_the_states_table_compares_each_learner_on_the_same_episodes():
     assert cells[2] == f"3, {rich_scores.mean():+.1f} ({100 * rich_scores.mean() / 400:.0f} %)"
     assert cells[3] == f"{rich_scores.mean() - paper_scores.mean():+.1f}"
     assert cells[4].startswith(f"{np.mean(wins):.2f} [")
+    assert cells[5] == f"{paper_scores.mean() / 1000:.2f} → {rich_scores.mean() / 1000:.2f}"
+    assert cells[6] == f"{paper_scores.mean() / 5:.0f} % → {rich_scores.mean() / 5:.0f} %"
     assert states_table(result(rich_scores), None, cfg)[0].startswith("The paper-state study has no record")
