@@ -166,26 +166,10 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     return {"run": name, "action": "trained", "record": str(record_path)}
 
 
-def dispatch(
-    plan_path: Path,
-    names: list[str],
-    *,
-    launcher: str = "joblib",
-    jobs: int = 2,
-    launcher_overrides: list[str] | None = None,
-    log_path: Path | None = None,
-) -> None:
-    """Run every named run of the plan through ``hydra/launcher=<launcher>`` and wait for them."""
-    multirun(
-        "uavbls.study",
-        plan_path,
-        "run",
-        names,
-        launcher=launcher,
-        jobs=jobs,
-        launcher_overrides=launcher_overrides,
-        log_path=log_path,
-    )
+def dispatch(plan_path: Path, names: list[str], **launch: Any) -> None:
+    """Run every named run of the plan through ``hydra/launcher=<launcher>`` and wait for them
+    (``launch``: :func:`uavbls.launch.multirun`'s ``launcher``, ``jobs``, ``launcher_overrides``, ``log_path``)."""
+    multirun("uavbls.study", plan_path, "run", names, **launch)
 
 
 # ---------------------------------------------------------------------------- the Hydra app
