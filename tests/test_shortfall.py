@@ -219,14 +219,15 @@ def test_the_data_gap_is_placed_on_the_sensors_a_policy_starves():
     assert tour["metrics"]["collected_share"] > 0
 
 
-def test_the_docs_tables_are_the_committed_result_rendered():
-    """docs/algorithms.md's "Why the learners fall short of the planner" holds the committed JSON's tables."""
-    result = json.loads((REPO / "experiments" / "results" / "shortfall_paper.json").read_text())
+@pytest.mark.parametrize("name", ["shortfall_paper.json", "shortfall_rich.json"])
+def test_the_docs_tables_are_the_committed_result_rendered(name):
+    """docs/algorithms.md's "Why the learners fall short of the planner" holds the committed JSONs' tables."""
+    result = json.loads((REPO / "experiments" / "results" / name).read_text())
     text = (REPO / "docs" / "algorithms.md").read_text()
     section = text.split("### Why the learners fall short of the planner", 1)[1].split("\n### ", 1)[0]
     assert shortfall.tables(result) in section, (
-        "run python -m experiments.shortfall --report experiments/results/shortfall_paper.json and paste its tables"
+        f"run python -m experiments.shortfall --report experiments/results/{name} and paste its tables"
     )
-    assert "python -m experiments.shortfall --runs" in section and "experiments/results/shortfall_paper.json" in section
+    assert "python -m experiments.shortfall --runs" in section and f"experiments/results/{name}" in section
     assert result["episodes"] == shortfall.EPISODES and result["eval_seed"] == shortfall.EVAL_SEED
     assert all(abs(p["metrics"]["terms/residual"]) < 1e-3 for p in result["policies"].values())
