@@ -1236,10 +1236,12 @@ def planner_aim(result: dict[str, Any], planner_reward: float, timed: dict[str, 
     while its decision (its bare network, as deployed) takes at most a thousandth of the planner's."""
     stats = result["stats"]
     learners = [p for p in result["policies"] if p.kind == "learning"]
+    head = "The aim (a learner at or above the planner at a thousandth of its decision time"
     if not learners:
-        return "The aim (a learner at or above the planner at a thousandth of its decision time): no learner yet."
+        return f"{head}): no learner yet."
     if planner_reward <= 0:
-        return "The aim (a learner at or above the planner at a thousandth of its decision time): the planner's reward is not positive, so shares of it mean nothing here."
+        return f"{head}): the planner's reward is not positive, so shares of it mean nothing here."
+    head += ", through its bare network; means over runs and episodes)"
     reward = {p.id: stats["means"][p.id][OBJECTIVE]["estimate"] for p in learners}
     speed = {
         p.id: timed["learners"][p.id]["planner_over_network"] for p in learners if timed and p.id in timed["learners"]
@@ -1247,10 +1249,6 @@ def planner_aim(result: dict[str, Any], planner_reward: float, timed: dict[str, 
     label = {p.id: p.label for p in learners}
     at_or_above = [i for i in reward if reward[i] >= planner_reward]
     met = [i for i in at_or_above if speed.get(i, 0.0) >= 1000.0]
-    head = (
-        "The aim (a learner at or above the planner at a thousandth of its decision time, through its bare network; "
-        "means over runs and episodes)"
-    )
     if met:
         return (
             f"{head}: **met** by "
@@ -1260,7 +1258,6 @@ def planner_aim(result: dict[str, Any], planner_reward: float, timed: dict[str, 
             )
             + "."
         )
-    best = max(reward, key=reward.get)
     if at_or_above:
         why = ", ".join(
             f"{label[i]} ({100 * reward[i] / planner_reward:.0f} %) decides "
@@ -1268,6 +1265,7 @@ def planner_aim(result: dict[str, Any], planner_reward: float, timed: dict[str, 
             for i in at_or_above
         )
         return f"{head}: **not met**: at or above the planner, {why}."
+    best = max(reward, key=reward.get)
     return (
         f"{head}: **not met**: the best learner, {label[best]}, reaches "
         f"{100 * reward[best] / planner_reward:.0f} % of the planner's reward."
@@ -1327,16 +1325,17 @@ def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Co
         "|---|---|---|---|---|---|---|",
     ]
 
+    def mean(result: dict[str, Any], p: Policy, key: str) -> float:
+        return result["stats"]["means"][p.id][key]["estimate"]
+
     def cell(result: dict[str, Any], p: Policy) -> str:
-        reward = result["stats"]["means"][p.id][OBJECTIVE]["estimate"]
+        reward = mean(result, p, OBJECTIVE)
         share = f" ({100 * reward / planner:.0f} %)" if planner else ""
         return f"{len(p.runs)}, {reward:+.1f}{share}"
 
     for p in (p for p in rich["policies"] if p.kind == "learning" and p.id in by_id):
         q = by_id[p.id]
-        delta = (
-            rich["stats"]["means"][p.id][OBJECTIVE]["estimate"] - paper["stats"]["means"][q.id][OBJECTIVE]["estimate"]
-        )
+        delta = mean(rich, p, OBJECTIVE) - mean(paper, q, OBJECTIVE)
         improvement = stratified_bootstrap_ci(
             p.scores[OBJECTIVE],
             q.scores[OBJECTIVE],
@@ -1345,10 +1344,7 @@ def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Co
             n_boot=cfg.n_boot,
             rng=cfg.stats_seed,
         )
-        fairness, collected = (
-            [result["stats"]["means"][policy.id][key]["estimate"] for result, policy in ((paper, q), (rich, p))]
-            for key in ("fairness", COLLECTED_SHARE)
-        )
+        fairness, collected = ([mean(paper, q, key), mean(rich, p, key)] for key in ("fairness", COLLECTED_SHARE))
         lines.append(
             f"| {p.label} | {cell(paper, q)} | {cell(rich, p)} | {delta:+.1f} | "
             f"{improvement.estimate:.2f} [{improvement.low:.2f}, {improvement.high:.2f}] | "
