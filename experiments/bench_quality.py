@@ -75,30 +75,14 @@ def run_ours(learner: str, point: str, seed: int, budget_s: float) -> dict[str, 
     return run_trial(f"{learner}/{point}", overrides, seed, budget_s)
 
 
-class Clock:
-    """Training seconds with evaluations cut out."""
-
-    def __init__(self) -> None:
-        self.start, self.paused = time.perf_counter(), 0.0
-
-    def seconds(self) -> float:
-        return time.perf_counter() - self.start - self.paused
-
-    def pause(self):
-        started = time.perf_counter()
-        return lambda: setattr(self, "paused", self.paused + time.perf_counter() - started)
-
-
 def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: float) -> dict[str, Any]:
     import torch
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
 
+    from experiments.sb3_reference import Clock, sb3_eval_policy, sb3_model
     from uavbls.benchmarking import TRIAL_DEFAULTS, first_time_reaching
     from uavbls.builders import make_env, resolve_choices
     from uavbls.config import to_config
-    from uavbls.envs.gym import ENV_ID
     from uavbls.scoring import evaluate, reference_summaries
     from uavbls.study import compose_train_config
 
@@ -109,25 +93,9 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
     )
     eval_env = make_env(config, resolve_choices(config), batch_size=config.eval.episodes, device="cpu", seed=seed)
     eval_seed = seed + config.eval.seed_offset
-    env_kwargs = {"config": config.env}
-    if learner == "sb3_sac":
-        model = SAC(
-            "MlpPolicy", make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs=env_kwargs), seed=seed, device="cpu"
-        )
-    else:
-        model = PPO(
-            "MlpPolicy", make_vec_env(ENV_ID, n_envs=8, seed=seed, env_kwargs=env_kwargs), seed=seed, device="cpu"
-        )
-    low, high = (torch.as_tensor(b) for b in (model.action_space.low, model.action_space.high))
+    model = sb3_model(learner, config.env, seed)
+    policy = sb3_eval_policy(model)
     assert model.observation_space.shape[-1] == eval_env.observation_spec["observation"].shape[-1]
-
-    def policy(td):
-        with torch.no_grad():
-            action = model.policy._predict(td["observation"], deterministic=True)
-        if model.policy.squash_output:  # SAC: tanh output in [-1, 1] → the box
-            action = low + 0.5 * (action + 1.0) * (high - low)
-        td["action"] = torch.clamp(action, low, high)
-        return td
 
     curve: list[dict[str, float]] = []
     clock = Clock()

@@ -93,6 +93,16 @@ class BaselineConfig:
 
 
 @dataclass
+class ExternalConfig:
+    """A learner trained outside this project's code, shown beside ours where the store holds its
+    records for the study (``<id>_s<seed>.json``, on the same env and held-out episodes); the study
+    never trains it."""
+
+    label: str = MISSING
+    command: str = MISSING  # what writes its records, given the study's overrides
+
+
+@dataclass
 class Fig2Config:
     """Arguments of ``python -m experiments.paper_fig2``; profiles in ``conf/fig2/profile/`` set the budget."""
 
@@ -106,6 +116,7 @@ class Fig2Config:
     variants: dict[str, VariantConfig] = field(default_factory=dict)  # every known learning policy
     algorithms: list[str] = field(default_factory=list)  # the variants trained, in figure order
     baselines: dict[str, BaselineConfig] = field(default_factory=dict)  # non-learning policies, in figure order
+    external: dict[str, ExternalConfig] = field(default_factory=dict)  # outside learners (kind "external")
     reference: str = "sac_pp"  # the policy whose probability of improvement over each other one is reported
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     # The order the runs are dispatched in: "learner" (each learner's seeds in turn) or "seed"
@@ -363,7 +374,7 @@ class Policy:
 
     id: str
     label: str
-    kind: str  # "learning" | "baseline"
+    kind: str  # "learning" | "external" (an outside learner, ExternalConfig) | "baseline"
     scores: dict[str, np.ndarray]
     trajectory: dict[str, Any]
     seeds: list[int | None]
@@ -379,17 +390,53 @@ def run_curve(record: dict[str, Any], key: str, axis: str) -> tuple[np.ndarray, 
     return np.asarray(curve[axis], dtype=float), np.asarray(values, dtype=float)
 
 
-def collect(cfg: Fig2Config, records: dict[str, dict[str, Any]], baselines: dict[str, list[dict]]) -> list[Policy]:
+def external_records(cfg: Fig2Config, store: Path, env: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
+    """The store's records of each outside learner on this study's env and held-out episodes, by
+    seed; a record made for other ones is left out, with a warning."""
+    found: dict[str, list[dict[str, Any]]] = {}
+    for external_id in cfg.external:
+        for seed in cfg.seeds:
+            record = read_record(store / f"{external_id}_s{seed}.json")
+            if record is None:
+                continue
+            held_out = record["held_out"]
+            if (held_out["eval_seed"], held_out["episodes"]) != (cfg.eval_seed, cfg.eval_episodes) or record["config"][
+                "rules"
+            ]["env"] != env:
+                log.warning("%s_s%d is left out: made for another env or other held-out episodes", external_id, seed)
+                continue
+            found.setdefault(external_id, []).append(record)
+    return found
+
+
+def collect(
+    cfg: Fig2Config,
+    records: dict[str, dict[str, Any]],
+    baselines: dict[str, list[dict]],
+    external: dict[str, list[dict[str, Any]]] | None = None,
+) -> list[Policy]:
+    """Every policy of the study: the learners' runs, the outside learners' and the baselines'."""
     policies = []
-    for variant_id in cfg.algorithms:
-        mine = [records[name] for seed in cfg.seeds if (name := f"{variant_id}_s{seed}") in records]
+    trained = [
+        (
+            variant_id,
+            cfg.variants[variant_id].label,
+            "learning",
+            [records[name] for seed in cfg.seeds if (name := f"{variant_id}_s{seed}") in records],
+        )
+        for variant_id in cfg.algorithms
+    ] + [
+        (external_id, cfg.external[external_id].label, "external", mine)
+        for external_id, mine in (external or {}).items()
+    ]
+    for variant_id, label, kind, mine in trained:
         if not mine:
             continue
         policies.append(
             Policy(
                 variant_id,
-                cfg.variants[variant_id].label,
-                "learning",
+                label,
+                kind,
                 score_matrices([r["held_out"] for r in mine]),
                 mine[0]["held_out"]["trajectory"],
                 [r["seed"] for r in mine],
@@ -509,7 +556,7 @@ def plot_figures(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    learned = [p for p in policies if p.kind == "learning"]
+    learned = [p for p in policies if p.kind != "baseline"]  # the learners, the outside ones too
     fixed = [p for p in policies if p.kind == "baseline"]
     colors = {p.id: plt.cm.tab10(i % 10) for i, p in enumerate(learned)}
     colors.update({p.id: plt.cm.Greys(0.3 + 0.55 * j / max(1, len(fixed) - 1)) for j, p in enumerate(fixed)})
@@ -607,11 +654,13 @@ def plot_figures(
     written.append(out_dir / "aggregates.png")
 
     if cfg.plateau_window is not None:
-        written.append(plot_plateaus(learned, colors, cfg, out_dir / "plateaus.png"))
+        written.append(
+            plot_plateaus([p for p in learned if p.kind == "learning"], colors, cfg, out_dir / "plateaus.png")
+        )
     trajectories = out_dir / "trajectories"
     trajectories.mkdir(exist_ok=True)
     for p in policies:
-        seed = f", seed {p.seeds[0]}" if p.kind == "learning" else ""
+        seed = f", seed {p.seeds[0]}" if p.kind != "baseline" else ""
         written.append(
             plot_trajectory(
                 p.trajectory,
@@ -720,7 +769,7 @@ def write_tables(result: dict[str, Any], cfg: Fig2Config, out_dir: Path) -> None
                 "seeds": p.seeds,
                 "per_run_mean": {key: p.scores[key].mean(axis=1).tolist() for key in p.scores},
                 "per_episode": {key: p.scores[key].tolist() for key in p.scores},
-                **({"training": plateau_summary(p)} if p.kind == "learning" else {}),
+                **({"training": plateau_summary(p)} if p.kind != "baseline" else {}),
             }
             for p in policies
         },
@@ -1144,7 +1193,7 @@ def analyse(
     env_config: dict[str, Any],
 ) -> dict[str, Any]:
     """Statistics, convergence measures and the paper's claims, from store records alone."""
-    policies = collect(cfg, records, baselines)
+    policies = collect(cfg, records, baselines, external_records(cfg, store_folder(cfg), env_config))
     generated = torch.tensor(next(iter(baselines.values()))[0]["held_out"]["per_episode"]["generated_bits"])
     bound = float(reward_upper_bound(typed_env(env_config), generated).mean())
     rng = np.random.default_rng(cfg.stats_seed)
@@ -1219,7 +1268,7 @@ def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
         "| planner's decision time / learner's |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for p in (p for p in policies if p.kind == "learning"):
+    for p in (p for p in policies if p.kind != "baseline"):
         m = {k: stats["means"][p.id][k]["estimate"] for k in METRICS}
         row = timed["learners"].get(p.id) if timed else None
         ratio = f"{row['planner_over_learner']:.0f}× ({row['planner_over_network']:.0f}×)" if row else "—"
@@ -1228,7 +1277,30 @@ def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
             f"{100 * m['data_bits'] / mine['data_bits']:.0f} % | {100 * m['fairness'] / mine['fairness']:.0f} % | "
             f"{100 * m[COLLECTED_SHARE]:.0f} % | {ratio} |"
         )
-    return [*lines, "", planner_aim(result, mine[OBJECTIVE], timed), ""]
+    return [*lines, "", planner_aim(result, mine[OBJECTIVE], timed), "", *external_aim(result)]
+
+
+def external_aim(result: dict[str, Any]) -> list[str]:
+    """[PLANNER]'s other aim, computed: the learners whose mean held-out reward is above each outside
+    learner's (SB3 PPO's plateau), on the same episodes."""
+    stats, policies = result["stats"], result["policies"]
+    learners = [p for p in policies if p.kind == "learning"]
+    lines = []
+    for outside in (p for p in policies if p.kind == "external"):
+        level = stats["means"][outside.id][OBJECTIVE]["estimate"]
+        above = [p for p in learners if stats["means"][p.id][OBJECTIVE]["estimate"] > level]
+        runs = len(outside.runs)
+        lines.append(
+            f"Above {outside.label}'s plateau ({level:+.1f}, {runs} run{'s' if runs > 1 else ''}, stopped by "
+            f"{', '.join(sorted({r['stopped'] for r in outside.runs}))}): "
+            + (
+                ", ".join(f"{p.label} ({stats['means'][p.id][OBJECTIVE]['estimate']:+.1f})" for p in above)
+                if above
+                else "no learner"
+            )
+            + "."
+        )
+    return [*lines, ""] if lines else []
 
 
 def planner_aim(result: dict[str, Any], planner_reward: float, timed: dict[str, Any] | None) -> str:

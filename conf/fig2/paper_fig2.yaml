@@ -32,6 +32,11 @@ baselines:
   # docs/algorithms.md): the reference the learners are measured against ("of planner").
   mpc: {label: MPC planner, name: mpc}
 
+# Learners trained outside this project's code, shown (kind "external") beside ours wherever the
+# store holds their records for the study, on the same env and held-out episodes; never trained here.
+external:
+  sb3_ppo: {label: SB3 PPO, command: python -m experiments.sb3_reference}
+
 hydra:
   run:
     dir: ${out_dir}

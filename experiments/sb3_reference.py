@@ -1,0 +1,298 @@
+"""Stable-Baselines3's PPO at its defaults, trained to its plateau under a Fig. 2 study's own rules
+and scored on that study's held-out episodes: the outside reference of [PLANNER] ("the best
+learner above SB3 PPO's plateau", docs/algorithms.md).
+
+``python -m experiments.sb3_reference profile=converged observation=rich [--seeds 0 1 2] [--work-dir DIR]``
+(the positional arguments are ``experiments.paper_fig2`` overrides: they name the study)
+
+**The same rules as our PPO in that study.** The env config, the curve's evaluation episodes
+(``eval.episodes`` of ``seed + eval.seed_offset``), the evaluation cadence
+(``train.eval_every_frames``), the plateau criterion (``train.plateau_window`` /
+``plateau_tolerance``, ``uavbls.stats.plateau_reached``) and the frame cap are those of the study's
+``ppo`` run of the same seed, composed by the study's own code. Every budget counts frames, so the
+record does not depend on the machine or its load. SB3 keeps its defaults
+(``PPO("MlpPolicy", make_vec_env(n_envs=8))``: 2048-step rollouts, 10 epochs of 64, one CPU
+thread) on ``gymnasium.make("uavbls/UavBls-v0", config=<the study's env config>)``. The policy is
+evaluated (deterministic, ``policy._predict`` clipped into the action box as ``predict`` does)
+each time a rollout begins on or after the next multiple of the cadence, so every evaluated policy
+is the one after a whole update, and the last evaluation is the policy that is scored.
+
+**Records.** Each finished seed writes ``sb3_ppo_s<seed>.json`` into the study's store folder, in
+the record format of ``uavbls.study`` (curve against frames and seconds, held-out scores on the
+study's ``eval_episodes`` of ``eval_seed``), and is reused while its key (env, SB3 settings and
+version, seed, budgets, episodes) matches. ``experiments.paper_fig2`` lists it as an *external*
+policy beside the learners (``external`` in ``conf/fig2/paper_fig2.yaml``); it never trains it. A
+killed seed starts over (SB3 cannot resume bit for bit); the model is saved in ``--work-dir``.
+
+Needs ``pip install -e ".[bench]"`` (Stable-Baselines3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+
+from uavbls.store import digest, git_commit, read_record, stale_reason, write_record
+
+log = logging.getLogger("sb3_reference")
+REPO = Path(__file__).resolve().parents[1]
+VARIANT = "sb3_ppo"  # its id in the study's tables and its records' names
+N_ENVS = 8  # SB3's PPO examples (and bench_quality): 8 environments, each 2048 steps a rollout
+
+
+def missing_sb3_message() -> str | None:
+    """Why SB3 cannot be imported (with the install command), or None."""
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError as error:
+        return f"Stable-Baselines3 is needed ({error}): pip install -e '.[bench]'"
+    return None
+
+
+# ---------------------------------------------------------------------------------------- SB3
+class Clock:
+    """Training seconds with evaluations cut out."""
+
+    def __init__(self) -> None:
+        self.start, self.paused = time.perf_counter(), 0.0
+
+    def seconds(self) -> float:
+        return time.perf_counter() - self.start - self.paused
+
+    def pause(self):
+        started = time.perf_counter()
+        return lambda: setattr(self, "paused", self.paused + time.perf_counter() - started)
+
+
+def sb3_model(learner: str, env_config: Any, seed: int):
+    """SB3's SAC (one env) or PPO (``N_ENVS`` envs) at its defaults on the Gymnasium view of ``env_config``."""
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from uavbls.envs.gym import ENV_ID
+
+    if learner == "sb3_sac":
+        env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"config": env_config})
+        return SAC("MlpPolicy", env, seed=seed, device="cpu")
+    if learner == "sb3_ppo":
+        env = make_vec_env(ENV_ID, n_envs=N_ENVS, seed=seed, env_kwargs={"config": env_config})
+        return PPO("MlpPolicy", env, seed=seed, device="cpu")
+    raise ValueError(f"learner={learner!r} is not an SB3 learner: sb3_sac or sb3_ppo")
+
+
+def sb3_eval_policy(model):
+    """A TorchRL-style policy (``td["observation"]`` → ``td["action"]``) acting as ``model.predict``
+    would, deterministically, on a batch of episodes at once."""
+    low, high = (torch.as_tensor(b) for b in (model.action_space.low, model.action_space.high))
+
+    def policy(td):
+        with torch.no_grad():
+            action = model.policy._predict(td["observation"], deterministic=True)
+        if model.policy.squash_output:  # SAC: tanh output in [-1, 1] → the box
+            action = low + 0.5 * (action + 1.0) * (high - low)
+        td["action"] = torch.clamp(action, low, high)
+        return td
+
+    return policy
+
+
+# ---------------------------------------------------------------------------------------- one seed
+@dataclasses.dataclass
+class Rules:
+    """What the study's ``ppo`` run of this seed is held to, and so SB3's PPO too."""
+
+    env: dict[str, Any]  # the env config, resolved
+    curve_episodes: int
+    curve_seed: int  # seed + eval.seed_offset
+    eval_every_frames: int
+    plateau_window: int | None
+    plateau_tolerance: float
+    frame_cap: int
+    held_out_seed: int
+    held_out_episodes: int
+
+
+def study_rules(fig2_overrides: list[str], seed: int) -> tuple[Any, Rules]:
+    """(the Fig. 2 config, the rules of its ``ppo`` run of ``seed``), composed as the study composes them."""
+    from experiments.paper_fig2 import compose_fig2, plan_runs
+    from uavbls.config import to_config
+    from uavbls.study import compose_train_config
+
+    cfg = compose_fig2(fig2_overrides)
+    ppo = dataclasses.replace(cfg, algorithms=["ppo"], seeds=[seed])
+    (run,) = plan_runs(ppo)
+    composed = compose_train_config(run.overrides)
+    config = to_config(composed)
+    rules = Rules(
+        env=OmegaConf.to_container(composed.env, resolve=True),  # as paper_fig2's study_env has it
+        curve_episodes=config.eval.episodes,
+        curve_seed=seed + config.eval.seed_offset,
+        eval_every_frames=config.train.eval_every_frames,
+        plateau_window=config.train.plateau_window,
+        plateau_tolerance=config.train.plateau_tolerance,
+        frame_cap=config.train.total_frames,
+        held_out_seed=cfg.eval_seed,
+        held_out_episodes=cfg.eval_episodes,
+    )
+    return cfg, rules
+
+
+def record_key(rules: Rules, seed: int) -> str:
+    import stable_baselines3
+
+    sb3 = {
+        "class": "PPO",
+        "policy": "MlpPolicy",
+        "n_envs": N_ENVS,
+        "defaults": True,
+        "version": stable_baselines3.__version__,
+    }
+    return digest({"rules": dataclasses.asdict(rules), "sb3": sb3, "seed": seed})
+
+
+def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Path) -> dict[str, Any]:
+    """Train SB3's PPO on ``seed`` to its plateau (or the frame cap) and return its record."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from experiments.paper_fig2 import typed_env
+    from uavbls.envs import UavBlsEnv
+    from uavbls.scoring import evaluate, reference_summaries
+    from uavbls.stats import plateau_reached
+
+    torch.set_num_threads(1)
+    env_config = typed_env(rules.env)
+    model = sb3_model(VARIANT, env_config, seed)
+    policy = sb3_eval_policy(model)
+    curve_env = UavBlsEnv(env_config, batch_size=rules.curve_episodes, seed=seed)
+    if model.observation_space.shape[-1] != curve_env.observation_spec["observation"].shape[-1]:
+        raise RuntimeError("the Gymnasium view and the batched env disagree on the observation width")
+    clock = Clock()
+    curve: dict[str, list[float]] = {"frames": [], "updates": [], "train_s": []}
+    state = {"next_eval": rules.eval_every_frames, "stopped": None}
+
+    def evaluation() -> None:
+        resume = clock.pause()
+        metrics = evaluate(curve_env, policy, seed=rules.curve_seed)[0]
+        for name, value in (
+            ("frames", model.num_timesteps),
+            ("updates", model._n_updates),
+            ("train_s", clock.seconds()),
+        ):
+            curve[name].append(value)
+        for name, value in metrics.items():
+            if not name.endswith("_std"):
+                curve.setdefault(name, []).append(float(value))
+        rewards = curve["eval/episode_reward"]
+        log.info("%s_s%d: %d frames, %.0f s: %+.1f", VARIANT, seed, model.num_timesteps, clock.seconds(), rewards[-1])
+        if rules.plateau_window is not None and plateau_reached(rewards, rules.plateau_window, rules.plateau_tolerance):
+            state["stopped"] = "plateau"
+        elif model.num_timesteps >= rules.frame_cap:
+            state["stopped"] = "total_frames"
+        resume()
+
+    class Watch(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            # A rollout begins after the update on the last one: the policy evaluated is whole.
+            if model.num_timesteps >= state["next_eval"]:
+                while state["next_eval"] <= model.num_timesteps:
+                    state["next_eval"] += rules.eval_every_frames
+                evaluation()
+
+        def _on_step(self) -> bool:
+            return state["stopped"] is None
+
+    start = time.perf_counter()
+    model.learn(total_timesteps=10**15, callback=Watch())
+    work_dir.mkdir(parents=True, exist_ok=True)
+    model.save(work_dir / f"{VARIANT}_s{seed}.zip")
+    held_out_env = UavBlsEnv(env_config, batch_size=rules.held_out_episodes, seed=0)
+    summary, per_episode, trajectory = evaluate(held_out_env, policy, seed=rules.held_out_seed)
+    references = reference_summaries(curve_env, seed=rules.curve_seed)
+    return {
+        "study": study,
+        "run": f"{VARIANT}_s{seed}",
+        "variant": VARIANT,
+        "seed": seed,
+        "key": key,
+        "golden": None,  # outside this project's code: its key (SB3's version included) is what retires it
+        "commit": git_commit(REPO),
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "config": {"rules": dataclasses.asdict(rules), "sb3": {"class": "PPO", "n_envs": N_ENVS, "defaults": True}},
+        "stopped": state["stopped"],
+        "frames": curve["frames"][-1],  # the evaluated (and scored) policy's frames
+        "updates": curve["updates"][-1],  # SB3's count: epochs over rollouts
+        "train_s": curve["train_s"][-1],  # information only
+        "wall_s": time.perf_counter() - start,  # information only
+        "curve": curve,
+        "curve_references": {
+            label: {k: v for k, v in s.items() if not k.endswith("_std")} for label, s in references.items()
+        },
+        "held_out": {
+            "eval_seed": rules.held_out_seed,
+            "episodes": rules.held_out_episodes,
+            "checkpoint": "latest",
+            "metrics": summary,
+            "per_episode": per_episode,
+            "trajectory": trajectory,
+        },
+    }
+
+
+def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | None) -> list[Path]:
+    """Train-or-reuse SB3's PPO on each seed of the study named by ``fig2_overrides``; the records' paths."""
+    from experiments.paper_fig2 import store_folder
+
+    cfg, _ = study_rules(fig2_overrides, 0)
+    store = store_folder(cfg)
+    work = work_dir or REPO / "outputs" / "sb3_reference" / cfg.name
+    written = []
+    for seed in cfg.seeds if seeds is None else seeds:
+        _, rules = study_rules(fig2_overrides, seed)
+        key = record_key(rules, seed)
+        path = store / f"{VARIANT}_s{seed}.json"
+        reason = stale_reason(read_record(path), key=key, golden=None)
+        if reason is None:
+            log.info("%s_s%d: reusing its record %s", VARIANT, seed, path)
+        else:
+            log.info("%s_s%d: training (%s)", VARIANT, seed, reason)
+            record = train_and_score(cfg.name, rules, seed, key, work)
+            write_record(path, record)
+            log.info(
+                "%s_s%d: %s after %d frames, held-out reward %+.1f; record %s",
+                VARIANT,
+                seed,
+                record["stopped"],
+                record["frames"],
+                record["held_out"]["metrics"]["eval/episode_reward"],
+                path,
+            )
+        written.append(path)
+    return written
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("overrides", nargs="*", help="experiments.paper_fig2 overrides naming the study")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default: the study's seeds")
+    parser.add_argument("--work-dir", type=Path, default=None, help="where the SB3 models go (not in git)")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s] %(message)s", force=True)
+    problem = missing_sb3_message()
+    if problem:
+        parser.exit(2, problem + "\n")
+    for path in run(args.overrides, args.seeds, args.work_dir):
+        print(path)
+
+
+if __name__ == "__main__":
+    main()
