@@ -25,6 +25,7 @@ TINY = [
     "train.eval_every_frames=128",
     "train.checkpoint_every_frames=128",
     "train.progress=false",
+    "train.plots=false",  # a second or more per run; the tests of the figures turn them on
     "eval.episodes=2",
     "model.actor_hidden=[32,32]",
     "model.critic_hidden=[32,32]",

@@ -24,7 +24,7 @@ def train(tmp_path: Path, algo: str, *extra: str, name: str = "run"):
 
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))
 def test_every_algorithm_trains_through_the_cli_and_writes_its_run_folder(tmp_path, algo):
-    run_dir, result = train(tmp_path, algo)
+    run_dir, result = train(tmp_path, algo, "train.plots=true")
     for relative in (
         "config.yaml",
         "metrics.jsonl",

@@ -30,7 +30,7 @@ def logged_keys(tmp_path, monkeypatch, algo: str) -> set[str]:
     monkeypatch.setattr(loggers.RunLogger, "log", record_log)
     monkeypatch.setattr(loggers.RunLogger, "log_image", record_image)
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=[*tiny_overrides(algo), "device=cpu"])
+        cfg = compose("config", overrides=[*tiny_overrides(algo), "train.plots=true", "device=cpu"])
     Training(cfg, tmp_path / algo).run()
     return keys
 

@@ -5,12 +5,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")  # files only; no display on servers
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.collections import LineCollection
+
+
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend, imported on first use: a run with
+    ``train.plots=false`` never pays its second of import."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; no display on servers
+    import matplotlib.pyplot as plt
+
+    return plt
+
 
 CURVE_PANELS = (
     ("train/episode_reward", "eval/episode_reward", "episode reward"),
@@ -29,6 +36,7 @@ def _series(records: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.nda
 
 
 def plot_training_curve(records: list[dict[str, Any]], path: Path, title: str = "") -> Path:
+    plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for ax, (key, second, label) in zip(axes.flat, CURVE_PANELS):
         for name, style in ((key, "-"), (second, "o-")):
@@ -64,6 +72,9 @@ def plot_trajectory(trajectory: dict[str, Any], path: Path, title: str = "") -> 
     sensors = np.asarray(trajectory["sensor_position_m"])
     collected = np.asarray(trajectory["collected_bits_per_sensor"])
     area_x, area_y = trajectory["area_m"]
+    plt = _pyplot()
+    from matplotlib.collections import LineCollection
+
     fig, ax = plt.subplots(figsize=(6.5, 6))
     segments = np.stack([positions[:-1], positions[1:]], axis=1)
     lines = LineCollection(list(segments), cmap="plasma", linewidths=2)
