@@ -168,6 +168,9 @@ def make_collector(
     """The collector for what is left of the run: ``total_frames`` (default ``train.total_frames``) minus the agent's frames."""
     algo = config.algo
     remaining = (total_frames if total_frames is not None else config.train.total_frames) - agent.frames
+    # whole batches, as the collector would round them anyway (a warm-up of whole episodes, say,
+    # need not end on a batch boundary)
+    remaining = -(-remaining // algo.frames_per_batch) * algo.frames_per_batch
     return Collector(
         env,
         agent.collector_policy,

@@ -41,18 +41,29 @@ NON_DEFINING = (
 )
 
 
+# Settings added after records existed, at the value that does what the code did before them: a
+# config holding that value is keyed as if the setting did not exist, so adding an option that
+# changes nothing by default retires no record.
+NEUTRAL_DEFAULTS: dict[str, Any] = {
+    "algo.warmup_policy": "random",
+    "algo.warmup_noise_std": 0.3,
+}
+
+
 def defining_config(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
-    """The resolved training config less ``NON_DEFINING``: what a run's numbers depend on."""
+    """The resolved training config less ``NON_DEFINING`` and the ``NEUTRAL_DEFAULTS`` it holds at
+    their neutral value: what a run's numbers depend on."""
     container = (
         OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else json.loads(json.dumps(cfg))
     )
     assert isinstance(container, dict)
-    for dotted in NON_DEFINING:
+    neutral = NEUTRAL_DEFAULTS
+    for dotted in (*NON_DEFINING, *neutral):
         *parents, leaf = dotted.split(".")
         node: Any = container
         for part in parents:
             node = node.get(part, {}) if isinstance(node, dict) else {}
-        if isinstance(node, dict):
+        if isinstance(node, dict) and (dotted not in neutral or node.get(leaf, neutral[dotted]) == neutral[dotted]):
             node.pop(leaf, None)
     return container
 

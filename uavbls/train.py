@@ -57,6 +57,7 @@ from uavbls.schemas import register_configs
 from uavbls.scoring import evaluate, format_summary, reference_summaries, reward_upper_bound, run_summary
 from uavbls.stats import plateau_reached
 from uavbls.validation import ConfigError, first_line
+from uavbls.warmup import demonstrate
 
 register_configs()
 # conf/config.yaml's hydra.run.dir: the folder of the run being resumed, else a new one.
@@ -217,6 +218,9 @@ class Training:
         # ---- a resumed run's state, then the collector (it runs the policy once to learn its
         # outputs, which draws from the env's generator: the saved stream is restored after it)
         state = self.restore() if resume else None
+        if state is None and getattr(config.algo, "warmup_policy", "random") != "random":
+            frames = demonstrate(config, choices, agent, device)  # before the collector: it counts them
+            print(f"Warm-up: {frames} frames of {config.algo.warmup_policy} in the replay buffer")
         self.collector = make_collector(config, self.env, agent, device, total_frames=self.total_frames)
         if state is not None:
             restore_rng_state(state["rng"], unwrap(self.env).generator)

@@ -16,6 +16,10 @@ variants:
   tqc: {label: TQC, overrides: [algo=tqc]}
   td3: {label: TD3, overrides: [algo=td3]}
   ppo: {label: PPO, overrides: [algo=ppo]}
+  # [PLANNER]'s exploration variant, not in the paper (uavbls/warmup.py): SAC-PP whose warm-up
+  # flies one noisy Tour episode on every env (256 envs × 200 slots = 51 200 frames) where SAC-PP's
+  # flies 10 240 frames of random actions. Train it with algorithms=[sac_pp_tour].
+  sac_pp_tour: {label: SAC-PP + Tour warm-up, overrides: [algo=sac_pp, algo.warmup_policy=tour, algo.init_random_frames=51_200]}
 algorithms: [sac_pp, sac_per, sac_performer, sac, tqc, td3, ppo]
 
 # Non-learning policies (uavbls/baselines.py), evaluated on the same env, episode seed and episodes.

@@ -33,6 +33,10 @@ from uavbls.validation import Choice, require
 if TYPE_CHECKING:
     from uavbls.config import Config
 
+# algo.warmup_policy's choices: uniform actions, or a baseline of uavbls.baselines (BASELINES and
+# "mpc"; tests/test_warmup.py checks the two lists agree).
+WARMUP_POLICIES = ("random", "hover", "sweep", "greedy", "tour", "mpc")
+
 # What a transition keeps in the replay buffer: the per-slot metrics stay out of it.
 TRANSITION_KEYS = (
     "observation",
@@ -73,7 +77,13 @@ class OffPolicyConfig(AlgoConfig):
 
     batch_size: int = 256  # transitions per gradient update
     utd_ratio: float = 0.5  # gradient updates per collected frame
-    init_random_frames: int = 2048  # uniformly random actions before learning starts
+    init_random_frames: int = 2048  # warm-up frames (uniformly random actions by default) before learning starts
+    # The policy of those warm-up frames: "random" (uniform actions, the papers' warm-up) or a
+    # baseline of uavbls.baselines ("tour", "greedy", "mpc", ...), whose whole episodes, with
+    # Gaussian action noise of std warmup_noise_std, go into the replay buffer as demonstrations
+    # (uavbls.warmup). A labelled exploration variant of [PLANNER], never a default.
+    warmup_policy: str = "random"
+    warmup_noise_std: float = 0.3  # in the [-1, 1] action box, clipped to it
     lr_actor: float = 3e-4
     lr_critic: float = 3e-4
     tau: float = 0.005  # soft target update rate: θ' ← τ θ + (1 − τ) θ'
@@ -86,6 +96,13 @@ class OffPolicyConfig(AlgoConfig):
         require(self.batch_size >= 1, "algo.batch_size", self.batch_size, "must be an integer >= 1")
         require(self.utd_ratio > 0, "algo.utd_ratio", self.utd_ratio, "must be > 0")
         require(self.init_random_frames >= 0, "algo.init_random_frames", self.init_random_frames, "must be >= 0")
+        require(
+            self.warmup_policy in WARMUP_POLICIES,
+            "algo.warmup_policy",
+            self.warmup_policy,
+            f"must be one of {', '.join(WARMUP_POLICIES)}",
+        )
+        require(self.warmup_noise_std >= 0, "algo.warmup_noise_std", self.warmup_noise_std, "must be >= 0")
         for name in ("lr_actor", "lr_critic"):
             require(getattr(self, name) > 0, f"algo.{name}", getattr(self, name), "must be > 0")
         require(0 < self.tau <= 1, "algo.tau", self.tau, "must lie in (0, 1]")

@@ -1,0 +1,63 @@
+"""Demonstrations for an off-policy learner's warm-up: ``algo.warmup_policy=<baseline>``.
+
+Instead of ``algo.init_random_frames`` frames of uniformly random actions, a baseline of
+``uavbls.baselines`` (the Tour, Greedy, the MPC planner, ...) flies whole episodes on a batch of
+``train.n_envs`` envs of its own (episode seed ``seed + DEMO_SEED_OFFSET``, so the training env's
+random stream is untouched), each action perturbed by Gaussian noise of ``algo.warmup_noise_std``
+(clipped to the action box) so that the rows differ, and every transition goes into the replay
+buffer through the learner's own path (n-step returns included) as if it had been collected. The
+warm-up counts its frames like the random one: ``init_random_frames`` rounded up to whole
+episodes. It is the exploration variant that [PLANNER]'s shortfall analysis points at (learners
+that never visit the outlying sensors), labelled as a variant, never a default.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from uavbls.envs import unwrap
+
+DEMO_SEED_OFFSET = 7_919  # the demonstrations' episode seed is the run's seed plus this
+
+
+def noisy(policy, action_spec, std: float, generator: torch.Generator):
+    """``policy`` with Gaussian noise of ``std`` added to its action, clipped to ``action_spec``'s box."""
+    low, high = action_spec.space.low, action_spec.space.high
+
+    def act(td: TensorDictBase) -> TensorDictBase:
+        td = policy(td)
+        action = td["action"]
+        if std > 0:
+            noise = torch.randn(action.shape, generator=generator, device=generator.device, dtype=action.dtype)
+            action = action + std * noise.to(action.device)
+        td["action"] = torch.clamp(action, low, high)
+        return td
+
+    return act
+
+
+def demonstrate(config, choices, agent, device: torch.device) -> int:
+    """Fill ``agent``'s replay buffer with ``config.algo.warmup_policy``'s noisy episodes (at least
+    ``init_random_frames`` frames, whole episodes); returns the frames it added."""
+    from uavbls.baselines import make_baseline
+    from uavbls.builders import make_env
+
+    algo = config.algo
+    seed = config.seed + DEMO_SEED_OFFSET
+    env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=seed)
+    horizon = unwrap(env).config.horizon_slots
+    episodes = math.ceil(algo.init_random_frames / (config.train.n_envs * horizon))
+    generator = torch.Generator(device="cpu").manual_seed(seed)
+    policy = noisy(make_baseline(algo.warmup_policy, unwrap(env)), env.action_spec, algo.warmup_noise_std, generator)
+    frames = 0
+    env.set_seed(seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(episodes):
+            episode = env.rollout(horizon, policy=policy, break_when_any_done=False)
+            agent.store(episode)
+            frames += episode.numel()
+    return frames
