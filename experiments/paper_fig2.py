@@ -1425,11 +1425,12 @@ def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Co
     return [*lines, ""]
 
 
-def render_docs(text: str) -> str:
+def render_docs(text: str, reports: dict[str, tuple[Fig2Config, dict[str, Any] | None]] | None = None) -> str:
     """``text`` with every generated block re-rendered from the results store: a block opened by
     ``<!-- generated: python -m experiments.paper_fig2 <overrides> -->`` holds that study's tables
-    (``generated planner``, ``headline`` and ``states`` blocks other views of it)."""
-    reports: dict[str, tuple[Fig2Config, dict[str, Any] | None]] = {}
+    (``generated planner``, ``headline`` and ``states`` blocks other views of it). ``reports``
+    caches each study's analysis by its overrides, for pages rendered from one unchanged store."""
+    reports = {} if reports is None else reports
 
     def report(overrides: list[str]) -> tuple[Fig2Config, dict[str, Any] | None]:
         key = " ".join(overrides)  # a page's blocks share each study's analysis

@@ -182,3 +182,24 @@ def test_a_bad_choice_on_the_command_line_stops_with_a_short_message_naming_fiel
     result = run_cli("uavbls.evaluate", [f"run_dir={tmp_path}", "env.layout=grid"], cwd=REPO)
     assert result.returncode != 0 and "expected one of [fixed, resample]" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["seed=3", "algo=sac", "run_name=sac_s3"],  # a per-run value before the groups
+        ["algo=ppo", "regime=parallel", "env.n_sensors=40", "seed=7", "run_name=ppo_s7", "seed=8"],  # the last wins
+        ["algo=sac_pp", "env.observation=rich"],
+    ],
+)
+def test_the_cached_study_composition_is_hydras_own(overrides):
+    from uavbls.conf import CONF_DIR
+
+    from uavbls.study import compose_config, compose_train_config
+
+    hydras = compose_config(CONF_DIR, "config", overrides)  # no cache: Hydra composes every override
+    for _ in range(2):  # the second call comes from the cache, and a copy may be changed freely
+        cached = compose_train_config(overrides)
+        assert OmegaConf.to_container(cached, resolve=True) == OmegaConf.to_container(hydras, resolve=True)
+        assert OmegaConf.is_struct(cached) == OmegaConf.is_struct(hydras)
+        cached.seed = 123

@@ -25,13 +25,18 @@ BLOCKS = {
 }
 
 
+# The pages share each study's analysis (one store, read once per worker): one worker renders them.
+pytestmark = pytest.mark.xdist_group("results_docs")
+REPORTS: dict = {}
+
+
 @pytest.mark.parametrize("page", list(BLOCKS))
 def test_generated_blocks_are_rendered_from_the_store_exactly(page):
     text = (REPO / page).read_text()
     assert [(m["view"], m["overrides"]) for m in DOC_BLOCK.finditer(text)] == BLOCKS[page]
     emptied = DOC_BLOCK.sub(lambda m: m[1] + m[5], text)  # nothing of today's tables is left to copy
     assert emptied != text
-    assert render_docs(emptied) == text, (
+    assert render_docs(emptied, REPORTS) == text, (
         f"{page} differs from what the store renders: run python -m experiments.paper_fig2 "
         f"<the block's overrides> report_only=true docs={page} for each block"
     )

@@ -18,6 +18,8 @@ on wall time or load, except the seconds it reports.
 
 from __future__ import annotations
 
+import copy
+import functools
 import json
 import logging
 import shutil
@@ -54,12 +56,30 @@ def compose_config(config_dir: Path, name: str, overrides: list[str]) -> DictCon
             Singleton._instances[GlobalHydra] = saved
 
 
+# Values a study varies across otherwise identical runs. Hydra sets a value override on the
+# composed config after the defaults (OmegaConf.update); so composing the rest once and setting
+# these on a copy gives the same config, where each composition costs about a second.
+PER_RUN_KEYS = ("seed", "run_name")
+
+
 def compose_train_config(overrides: list[str]) -> DictConfig:
     """The config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    per_run = [o for o in overrides if o.split("=", 1)[0] in PER_RUN_KEYS]
+    cfg = copy.deepcopy(composed_train_config(tuple(o for o in overrides if o not in per_run)))
+    for override in OverridesParser.create().parse_overrides(per_run):
+        OmegaConf.update(cfg, override.key_or_group, override.value(), merge=True)
+    return cfg
+
+
+@functools.lru_cache(maxsize=64)
+def composed_train_config(overrides: tuple[str, ...]) -> DictConfig:
+    """``conf/config.yaml`` composed with ``overrides``, once per process (callers get copies)."""
     from uavbls.schemas import register_configs
 
     register_configs()
-    return compose_config(CONF_DIR, "config", overrides)
+    return compose_config(CONF_DIR, "config", list(overrides))
 
 
 # ---------------------------------------------------------------------------- the plan
