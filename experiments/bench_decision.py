@@ -38,8 +38,8 @@ from torchrl.modules import ProbabilisticActor
 
 from uavbls.baselines import make_baseline
 from uavbls.benchmarking import BENCHMARK_DEFAULTS, interleaved_ms, machine_info, write_json
+from uavbls.compose import compose_train_config
 from uavbls.config import to_config
-from uavbls.study import compose_train_config
 
 REPO = Path(__file__).resolve().parents[1]
 EPISODE_SEED = 20250702  # the episodes the timed state comes from

@@ -41,8 +41,8 @@ from typing import Any
 import torch
 
 from uavbls.benchmarking import agent_with_filled_buffer, bench_batched, interleaved_ms, machine_info, write_json
+from uavbls.compose import compose_train_config
 from uavbls.hooks import Stopwatch
-from uavbls.study import compose_train_config
 from uavbls.train import Training
 
 VARIANTS: dict[str, list[str]] = {

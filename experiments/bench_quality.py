@@ -82,9 +82,9 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
     from experiments.sb3_reference import Clock, sb3_eval_policy, sb3_model
     from uavbls.benchmarking import TRIAL_DEFAULTS, first_time_reaching
     from uavbls.builders import make_env, resolve_choices
+    from uavbls.compose import compose_train_config
     from uavbls.config import to_config
     from uavbls.scoring import evaluate, reference_summaries
-    from uavbls.study import compose_train_config
 
     torch.set_num_threads(1)
     # Our config with an MLP actor gives the env config and the evaluation episodes SB3 is held to.

@@ -39,9 +39,9 @@ import torch
 import torchrl
 
 from uavbls.benchmarking import BENCHMARK_DEFAULTS, agent_with_filled_buffer, cpu_model, interleaved_ms, write_json
+from uavbls.compose import compose_train_config
 from uavbls.config import to_config
 from uavbls.envs import UavBlsEnv
-from uavbls.study import compose_train_config
 
 # The SAC-PP update's models against N: the temporal Performer (flat MLP critic), the sensor-token
 # actor with the flat critic, and the fully N-independent token model (set critic).

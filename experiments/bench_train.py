@@ -58,8 +58,8 @@ except ImportError:  # an optional benchmark dependency
 
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
 from uavbls.benchmarking import cpu_model, interleaved_ms, write_json
+from uavbls.compose import compose_train_config
 from uavbls.hooks import Stopwatch
-from uavbls.study import compose_train_config
 from uavbls.train import Training
 
 HIDDEN = [256, 256]

@@ -43,6 +43,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from uavbls.baselines import make_baseline
+from uavbls.compose import compose_config, compose_train_config
 from uavbls.envs import UavBlsEnv
 from uavbls.golden import GOLDEN_FILE, read_golden
 from uavbls.launch import LAUNCHERS
@@ -57,7 +58,7 @@ from uavbls.stats import (
     stratified_bootstrap_ci,
 )
 from uavbls.store import digest, git_commit, read_record, read_study, run_key, stale_reason, write_record
-from uavbls.study import compose_config, compose_train_config, dispatch, write_plan
+from uavbls.study import dispatch, write_plan
 
 log = logging.getLogger("paper_fig2")
 REPO = Path(__file__).resolve().parents[1]
@@ -99,7 +100,9 @@ class ExternalConfig:
     never trains it."""
 
     label: str = MISSING
-    command: str = MISSING  # what writes its records, given the study's overrides
+    # The module whose ``python -m <module> <the study's overrides>`` writes its records and whose
+    # ``current(cfg, seed, record)`` says why a record no longer stands for it (None: it does).
+    module: str = MISSING
 
 
 @dataclass
@@ -390,20 +393,21 @@ def run_curve(record: dict[str, Any], key: str, axis: str) -> tuple[np.ndarray, 
     return np.asarray(curve[axis], dtype=float), np.asarray(values, dtype=float)
 
 
-def external_records(cfg: Fig2Config, store: Path, env: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
-    """The store's records of each outside learner on this study's env and held-out episodes, by
-    seed; a record made for other ones is left out, with a warning."""
+def external_records(cfg: Fig2Config, store: Path) -> dict[str, list[dict[str, Any]]]:
+    """The store's current records of each outside learner for this study, by seed; a record made
+    under other rules or before a code change is left out, with a warning."""
+    import importlib
+
     found: dict[str, list[dict[str, Any]]] = {}
-    for external_id in cfg.external:
+    for external_id, spec in cfg.external.items():
+        current = importlib.import_module(spec.module).current
         for seed in cfg.seeds:
             record = read_record(store / f"{external_id}_s{seed}.json")
             if record is None:
                 continue
-            held_out = record["held_out"]
-            if (held_out["eval_seed"], held_out["episodes"]) != (cfg.eval_seed, cfg.eval_episodes) or record["config"][
-                "rules"
-            ]["env"] != env:
-                log.warning("%s_s%d is left out: made for another env or other held-out episodes", external_id, seed)
+            reason = current(cfg, seed, record)
+            if reason is not None:
+                log.warning("%s_s%d is left out: %s", external_id, seed, reason)
                 continue
             found.setdefault(external_id, []).append(record)
     return found
@@ -482,19 +486,21 @@ def score_matrices(results: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     return scores
 
 
-def learning_curves(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator) -> dict[str, Any]:
+def learning_curves(
+    policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator, grid: list[float] | None = None
+) -> dict[str, Any]:
     """Each run's held-out ``cfg.curve_key`` interpolated on one grid of ``cfg.curve_axis``; mean
     and bootstrap interval across seeds at each grid point. The grid reaches the longest run, and a
     run that stopped earlier keeps its last value (its policy no longer changes, and its
     evaluations use the same episodes)."""
     learned = [p for p in policies if p.curves]
-    if not learned:
+    if not learned or grid == []:
         return {"steps": [], "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
-    low = max(steps[0] for p in learned for steps, _ in p.curves)
-    ends = [steps[-1] for p in learned for steps, _ in p.curves]
-    high = max(ends)
-    grid = np.linspace(low, high, cfg.curve_points) if high > low else np.array([high])
-    out: dict[str, Any] = {"steps": grid.tolist(), "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
+    if grid is None:  # given: another set of policies' grid, e.g. the learners' for the outside ones
+        low = max(steps[0] for p in learned for steps, _ in p.curves)
+        high = max(steps[-1] for p in learned for steps, _ in p.curves)
+        grid = (np.linspace(low, high, cfg.curve_points) if high > low else np.array([high])).tolist()
+    out: dict[str, Any] = {"steps": list(grid), "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
     for policy in learned:
         values = np.stack([np.interp(grid, steps, rewards) for steps, rewards in policy.curves])
         mean, lo, hi = bootstrap_ci(values, confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng)
@@ -511,7 +517,11 @@ def as_dict(interval: Interval) -> dict[str, float]:
     return {"estimate": float(interval.estimate), "low": float(interval.low), "high": float(interval.high)}
 
 
-def statistics(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator) -> dict[str, Any]:
+def statistics(
+    policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator, reference: Policy | None = None
+) -> dict[str, Any]:
+    """Means, IQMs and each policy's probability of being beaten by ``cfg.reference`` (taken from
+    ``policies``, or given as ``reference`` when it is not among them)."""
     means = {
         p.id: {
             key: as_dict(
@@ -529,14 +539,13 @@ def statistics(policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator
         )
         for p in policies
     }
-    by_id = {p.id: p for p in policies}
+    reference = next((p for p in policies if p.id == cfg.reference), reference)
     improvement = {}
-    if cfg.reference in by_id:
-        reference = by_id[cfg.reference].scores[OBJECTIVE]
+    if reference is not None:
         for p in policies:
             if p.id != cfg.reference:
                 interval = stratified_bootstrap_ci(
-                    reference,
+                    reference.scores[OBJECTIVE],
                     p.scores[OBJECTIVE],
                     stat=probability_of_improvement,
                     confidence=cfg.confidence,
@@ -1193,12 +1202,21 @@ def analyse(
     env_config: dict[str, Any],
 ) -> dict[str, Any]:
     """Statistics, convergence measures and the paper's claims, from store records alone."""
-    policies = collect(cfg, records, baselines, external_records(cfg, store_folder(cfg), env_config))
+    policies = collect(cfg, records, baselines, external_records(cfg, store_folder(cfg)))
     generated = torch.tensor(next(iter(baselines.values()))[0]["held_out"]["per_episode"]["generated_bits"])
     bound = float(reward_upper_bound(typed_env(env_config), generated).mean())
-    rng = np.random.default_rng(cfg.stats_seed)
-    curves = learning_curves(policies, cfg, rng)
-    stats = statistics(policies, cfg, rng)
+    # The outside learners draw from a stream of their own, on the learners' grid: adding one
+    # moves no other number of the study.
+    ours = [p for p in policies if p.kind != "external"]
+    outside = [p for p in policies if p.kind == "external"]
+    rng, outside_rng = np.random.default_rng(cfg.stats_seed), np.random.default_rng([cfg.stats_seed, 1])
+    curves = learning_curves(ours, cfg, rng)
+    stats = statistics(ours, cfg, rng)
+    if outside:
+        reference = next((p for p in ours if p.id == cfg.reference), None)
+        curves["policies"].update(learning_curves(outside, cfg, outside_rng, grid=curves["steps"])["policies"])
+        for name, values in statistics(outside, cfg, outside_rng, reference=reference).items():
+            stats[name].update(values)
     speed = convergence(policies, cfg)
     claims = paper_claims(policies, stats, speed)
     return {

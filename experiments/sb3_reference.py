@@ -46,6 +46,7 @@ log = logging.getLogger("sb3_reference")
 REPO = Path(__file__).resolve().parents[1]
 VARIANT = "sb3_ppo"  # its id in the study's tables and its records' names
 N_ENVS = 8  # SB3's PPO examples (and bench_quality): 8 environments, each 2048 steps a rollout
+ROLLOUT_FRAMES = N_ENVS * 2048  # frames of one SB3 PPO rollout at its defaults
 
 
 def missing_sb3_message() -> str | None:
@@ -120,13 +121,13 @@ class Rules:
     held_out_episodes: int
 
 
-def study_rules(fig2_overrides: list[str], seed: int) -> tuple[Any, Rules]:
-    """(the Fig. 2 config, the rules of its ``ppo`` run of ``seed``), composed as the study composes them."""
-    from experiments.paper_fig2 import compose_fig2, plan_runs
+def study_rules(cfg: Any, seed: int) -> Rules:
+    """The rules of the ``ppo`` run of ``seed`` in the Fig. 2 study ``cfg``, composed as the study
+    composes them; refused where SB3's rollouts cannot keep them."""
+    from experiments.paper_fig2 import plan_runs
+    from uavbls.compose import compose_train_config
     from uavbls.config import to_config
-    from uavbls.study import compose_train_config
 
-    cfg = compose_fig2(fig2_overrides)
     ppo = dataclasses.replace(cfg, algorithms=["ppo"], seeds=[seed])
     (run,) = plan_runs(ppo)
     composed = compose_train_config(run.overrides)
@@ -142,7 +143,27 @@ def study_rules(fig2_overrides: list[str], seed: int) -> tuple[Any, Rules]:
         held_out_seed=cfg.eval_seed,
         held_out_episodes=cfg.eval_episodes,
     )
-    return cfg, rules
+    for name in ("eval_every_frames", "frame_cap"):
+        if getattr(rules, name) % ROLLOUT_FRAMES:
+            raise ValueError(
+                f"{cfg.name}: its PPO's {name}={getattr(rules, name)} is not a multiple of SB3's rollout of "
+                f"{ROLLOUT_FRAMES} frames ({N_ENVS} envs × 2048 steps), so SB3 could not be held to it; "
+                "use a profile whose PPO cadence and cap are (converged, held_out)"
+            )
+    return rules
+
+
+def current(cfg: Any, seed: int, record: dict[str, Any]) -> str | None:
+    """Why ``record`` does not stand for SB3's PPO on ``seed`` of study ``cfg`` today (None: it
+    does): made under other rules, or before a change to the env or the baselines' code moved
+    their numbers (``paper_fig2.baseline_fingerprint``). Needs no SB3 (the docs check it in CI)."""
+    from experiments.paper_fig2 import baseline_fingerprint
+
+    if record["config"].get("rules") != dataclasses.asdict(study_rules(cfg, seed)):
+        return "made under other rules (env, episodes, cadence, plateau or cap)"
+    if record.get("golden") != baseline_fingerprint():
+        return f"retired: the env or the baselines moved (fingerprint {record.get('golden')})"
+    return None
 
 
 def record_key(rules: Rules, seed: int) -> str:
@@ -158,7 +179,7 @@ def record_key(rules: Rules, seed: int) -> str:
     return digest({"rules": dataclasses.asdict(rules), "sb3": sb3, "seed": seed})
 
 
-def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Path) -> dict[str, Any]:
+def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Path, golden: str) -> dict[str, Any]:
     """Train SB3's PPO on ``seed`` to its plateau (or the frame cap) and return its record."""
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -201,7 +222,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     class Watch(BaseCallback):
         def _on_rollout_start(self) -> None:
             # A rollout begins after the update on the last one: the policy evaluated is whole.
-            if model.num_timesteps >= state["next_eval"]:
+            if model.num_timesteps >= min(state["next_eval"], rules.frame_cap):
                 while state["next_eval"] <= model.num_timesteps:
                     state["next_eval"] += rules.eval_every_frames
                 evaluation()
@@ -222,7 +243,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
         "variant": VARIANT,
         "seed": seed,
         "key": key,
-        "golden": None,  # outside this project's code: its key (SB3's version included) is what retires it
+        "golden": golden,  # the env and baselines' fingerprint: a change that moves them retires this record
         "commit": git_commit(REPO),
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "config": {"rules": dataclasses.asdict(rules), "sb3": {"class": "PPO", "n_envs": N_ENVS, "defaults": True}},
@@ -246,24 +267,48 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     }
 
 
-def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | None) -> list[Path]:
-    """Train-or-reuse SB3's PPO on each seed of the study named by ``fig2_overrides``; the records' paths."""
-    from experiments.paper_fig2 import store_folder
+def score(rules: Rules, model_path: Path) -> dict[str, list[float]]:
+    """The saved model's per-episode scores on the study's held-out episodes, with today's code."""
+    from stable_baselines3 import PPO
 
-    cfg, _ = study_rules(fig2_overrides, 0)
+    from experiments.paper_fig2 import typed_env
+    from uavbls.envs import UavBlsEnv
+    from uavbls.scoring import evaluate
+
+    torch.set_num_threads(1)
+    model = PPO.load(model_path, device="cpu")
+    env = UavBlsEnv(typed_env(rules.env), batch_size=rules.held_out_episodes, seed=0)
+    return evaluate(env, sb3_eval_policy(model), seed=rules.held_out_seed)[1]
+
+
+def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | None) -> list[Path]:
+    """Train-or-reuse SB3's PPO on each seed of the study named by ``fig2_overrides``; the records' paths.
+
+    A record whose key matches but which an env or baseline change retired is scored again from
+    its saved model: the same numbers keep it (a refactor), other numbers train it anew."""
+    from experiments.paper_fig2 import baseline_fingerprint, compose_fig2, store_folder
+
+    cfg = compose_fig2(fig2_overrides)
     store = store_folder(cfg)
     work = work_dir or REPO / "outputs" / "sb3_reference" / cfg.name
+    golden = baseline_fingerprint()
     written = []
     for seed in cfg.seeds if seeds is None else seeds:
-        _, rules = study_rules(fig2_overrides, seed)
+        rules = study_rules(cfg, seed)
         key = record_key(rules, seed)
-        path = store / f"{VARIANT}_s{seed}.json"
-        reason = stale_reason(read_record(path), key=key, golden=None)
+        path, model_path = store / f"{VARIANT}_s{seed}.json", work / f"{VARIANT}_s{seed}.zip"
+        record = read_record(path)
+        reason = stale_reason(record, key=key, golden=golden)
+        rescorable = reason is not None and record is not None and record["key"] == key and model_path.exists()
+        if rescorable and score(rules, model_path) == record["held_out"]["per_episode"]:
+            write_record(path, {**record, "golden": golden})
+            log.info("%s_s%d: scored again from %s, the same numbers: kept", VARIANT, seed, model_path)
+            reason = None
         if reason is None:
             log.info("%s_s%d: reusing its record %s", VARIANT, seed, path)
         else:
             log.info("%s_s%d: training (%s)", VARIANT, seed, reason)
-            record = train_and_score(cfg.name, rules, seed, key, work)
+            record = train_and_score(cfg.name, rules, seed, key, work, golden)
             write_record(path, record)
             log.info(
                 "%s_s%d: %s after %d frames, held-out reward %+.1f; record %s",

@@ -35,9 +35,10 @@ from typing import Any
 
 import numpy as np
 
+from uavbls.compose import compose_train_config
 from uavbls.golden import read_golden
 from uavbls.store import digest, git_commit, read_record, run_key, stale_reason, write_record
-from uavbls.study import compose_train_config, dispatch, write_plan
+from uavbls.study import dispatch, write_plan
 
 REPO = Path(__file__).resolve().parents[1]
 OBJECTIVE = "eval/episode_reward"

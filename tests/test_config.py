@@ -195,7 +195,7 @@ def test_a_bad_choice_on_the_command_line_stops_with_a_short_message_naming_fiel
 def test_the_cached_study_composition_is_hydras_own(overrides):
     from uavbls.conf import CONF_DIR
 
-    from uavbls.study import compose_config, compose_train_config
+    from uavbls.compose import compose_config, compose_train_config
 
     hydras = compose_config(CONF_DIR, "config", overrides)  # no cache: Hydra composes every override
     for _ in range(2):  # the second call comes from the cache, and a copy may be changed freely

@@ -21,6 +21,7 @@ BLOCKS = {
         ("planner", PAPER),
         ("planner", RICH),
         ("planner", "profile=held_out"),
+        ("planner", f"{RICH} algorithms=[sac_pp,sac_pp_tour]"),
     ],
 }
 

@@ -3,37 +3,60 @@ its store, and shown (kind "external") beside the learners, with the aim above i
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from types import SimpleNamespace
 
 import pytest
 from conftest import REPO, run_cli
+from omegaconf import OmegaConf
 
+from experiments import sb3_reference
 from experiments.paper_fig2 import OBJECTIVE, compose_fig2, external_aim, external_records
+
+# The tiny profile with a PPO cadence and cap that SB3's rollouts (8 envs × 2048 steps) can keep
+TINY_SB3 = [
+    "profile=tiny",
+    'train_overrides=["regime=per_frame","env.n_sensors=4","env.horizon_slots=20","train.n_envs=4",'
+    '"train.eval_every_frames=16384","eval.episodes=2"]',
+    "+frame_caps.ppo=16384",
+]
 
 
 def test_sb3_ppo_is_held_to_the_study_ppo_runs_rules_and_its_record_is_reused(tmp_path):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "fig2"
-    args = ["profile=tiny", f"out_dir={out}", "--seeds", "0", "--work-dir", str(tmp_path / "work")]
+    args = [*TINY_SB3, f"out_dir={out}", "--seeds", "0", "--work-dir", str(tmp_path / "work")]
     first = run_cli("experiments.sb3_reference", args, cwd=REPO, timeout=600)
     assert first.returncode == 0, first.stderr[-3000:]
     path = out / "store" / "sb3_ppo_s0.json"
     record = json.loads(path.read_text())
     rules = record["config"]["rules"]
-    # conf/fig2/profile/tiny.yaml: eval.episodes=2, train.eval_every_frames=128, total_frames 256,
-    # a 4-sensor env, 4 held-out episodes of the study's seed; the curve's seed is 0 + seed_offset
-    assert (rules["curve_episodes"], rules["eval_every_frames"], rules["frame_cap"]) == (2, 128, 256)
+    # TINY_SB3: eval.episodes=2, train.eval_every_frames=16384, frame cap 16384, a 4-sensor env,
+    # 4 held-out episodes of the study's seed
+    assert (rules["curve_episodes"], rules["eval_every_frames"], rules["frame_cap"]) == (2, 16384, 16384)
     assert rules["env"]["n_sensors"] == 4 and rules["env"]["observation"] == "paper"
     assert record["held_out"]["eval_seed"] == 20_250_702 and record["held_out"]["episodes"] == 4
     assert len(record["held_out"]["per_episode"]["episode_reward"]) == 4
-    # SB3's first rollout is 8 envs × 2048 steps: the first evaluation after it is over the cap
+    # one rollout of 8 × 2048 frames reaches the cadence and the cap: evaluated once, then stopped
     assert record["curve"]["frames"] == [8 * 2048] and record["frames"] == 8 * 2048
     assert record["stopped"] == "total_frames" and (tmp_path / "work" / "sb3_ppo_s0.zip").exists()
+    cfg = compose_fig2([*TINY_SB3, f"out_dir={out}"])
+    assert sb3_reference.current(cfg, 0, record) is None  # what the docs check, without SB3
     stamp = path.stat().st_mtime_ns
     again = run_cli("experiments.sb3_reference", args, cwd=REPO, timeout=300)
     assert again.returncode == 0 and "reusing its record" in again.stderr
     assert path.stat().st_mtime_ns == stamp
+    # A record that a code change retired is scored again from its model: the same numbers keep it
+    path.write_text(json.dumps({**record, "golden": "an-older-fingerprint"}))
+    rescored = run_cli("experiments.sb3_reference", args, cwd=REPO, timeout=300)
+    assert rescored.returncode == 0 and "the same numbers: kept" in rescored.stderr, rescored.stderr[-2000:]
+    assert json.loads(path.read_text()) == {**record, "schema": record["schema"]}
+
+
+def test_a_cadence_sb3_cannot_keep_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"eval_every_frames=128 is not a multiple of SB3's rollout of 16384"):
+        sb3_reference.study_rules(compose_fig2(["profile=tiny"]), 0)
 
 
 def test_without_sb3_the_reference_says_how_to_install_it(monkeypatch):
@@ -52,23 +75,23 @@ def test_without_sb3_the_reference_says_how_to_install_it(monkeypatch):
     assert "pip install -e '.[bench]'" in sb3_reference.missing_sb3_message()
 
 
-def test_only_records_made_for_the_studys_env_and_episodes_are_shown(tmp_path):
-    cfg = compose_fig2(["profile=tiny", f"out_dir={tmp_path}"])
-    env = {"n_sensors": 4, "observation": "paper"}
+def test_only_current_records_are_shown(tmp_path, monkeypatch):
+    cfg = compose_fig2([*TINY_SB3, f"out_dir={tmp_path}"])
+    rules = dataclasses.asdict(sb3_reference.study_rules(cfg, 0))
+    monkeypatch.setattr("experiments.paper_fig2.baseline_fingerprint", lambda: "today")
 
-    def write(seed: int, eval_seed: int, episodes: int, record_env: dict) -> None:
-        record = {
-            "schema": 1,
-            "key": f"k{seed}",
-            "held_out": {"eval_seed": eval_seed, "episodes": episodes},
-            "config": {"rules": {"env": record_env}},
-        }
+    def write(seed: int, record_rules: dict, golden: str) -> None:
+        record = {"schema": 1, "key": f"k{seed}", "golden": golden, "config": {"rules": record_rules}}
         (tmp_path / f"sb3_ppo_s{seed}.json").write_text(json.dumps(record))
 
-    write(0, cfg.eval_seed, cfg.eval_episodes, env)  # the study's
-    write(1, cfg.eval_seed + 1, cfg.eval_episodes, env)  # other episodes
-    assert [r["key"] for r in external_records(cfg, tmp_path, env)["sb3_ppo"]] == ["k0"]
-    assert external_records(cfg, tmp_path, {**env, "n_sensors": 5}) == {}  # another env
+    write(0, rules, "today")  # current
+    assert [r["key"] for r in external_records(cfg, tmp_path)["sb3_ppo"]] == ["k0"]
+    write(0, {**rules, "held_out_seed": 5}, "today")  # other held-out episodes
+    assert external_records(cfg, tmp_path) == {}
+    write(0, {**rules, "env": {**rules["env"], "n_sensors": 5}}, "today")  # another env
+    assert external_records(cfg, tmp_path) == {}
+    write(0, rules, "yesterday")  # before a change to the env or the baselines' code
+    assert external_records(cfg, tmp_path) == {}
 
 
 def test_the_learners_above_an_outside_learners_plateau_are_named():
@@ -86,3 +109,45 @@ def test_the_learners_above_an_outside_learners_plateau_are_named():
     (line, _) = external_aim(result({"c": 300.0, "sb3": 350.0}))
     assert line.endswith(": no learner.")
     assert external_aim(result({"a": 380.0})) == []
+
+
+def test_an_outside_learner_moves_no_other_number_of_the_study(monkeypatch):
+    import numpy as np
+
+    from experiments import paper_fig2
+    from experiments.paper_fig2 import METRICS, Policy, analyse
+    from uavbls.envs.config import EnvConfig
+
+    rng = np.random.default_rng(0)
+
+    def policy(pid: str, kind: str, runs: int, shift: float) -> Policy:
+        scores = {k: rng.normal(shift, 10.0, (runs, 6)) for k in METRICS}
+        curves = (
+            [(np.array([1e5, 2e5, 3e5 + 1e5 * i]), rng.normal(shift, 5.0, 3)) for i in range(runs)] if runs > 1 else []
+        )
+        return Policy(pid, pid.upper(), kind, scores, {}, list(range(runs)), curves)
+
+    ours = [
+        policy("sac_pp", "learning", 3, 300.0),
+        policy("sac", "learning", 3, 250.0),
+        policy("tour", "baseline", 1, 260.0),
+    ]
+    outside = policy("sb3_ppo", "external", 3, 320.0)
+    outside.curves = [(np.array([1e5, 9e5]), np.array([100.0, 350.0]))] * 3  # a longer run than any of ours
+    baselines = {"tour": [{"held_out": {"per_episode": {"generated_bits": [1e8] * 6}}}]}
+    monkeypatch.setattr(paper_fig2, "convergence", lambda policies, cfg: {})
+    monkeypatch.setattr(paper_fig2, "paper_claims", lambda policies, stats, speed: [])
+    cfg = compose_fig2(["profile=tiny", "n_boot=200"])
+    env = OmegaConf.to_container(OmegaConf.structured(EnvConfig(n_sensors=4, horizon_slots=20)))
+    results = []
+    for extra in ([], [outside]):
+        monkeypatch.setattr(paper_fig2, "collect", lambda *args, extra=extra: [*ours[:2], *extra, ours[2]])
+        results.append(analyse(cfg, {}, baselines, {}, "x", env))
+    without, with_outside = results
+    for name in ("means", "iqm", "probability_of_improvement"):
+        assert {p: v for p, v in with_outside["stats"][name].items() if p != "sb3_ppo"} == without["stats"][name]
+    assert "sb3_ppo" in with_outside["stats"]["probability_of_improvement"]
+    assert with_outside["curves"]["steps"] == without["curves"]["steps"]  # the learners' grid
+    assert {p: c for p, c in with_outside["curves"]["policies"].items() if p != "sb3_ppo"} == without["curves"][
+        "policies"
+    ]

@@ -11,9 +11,10 @@ import pytest
 from conftest import REPO, TINY, TINY_ALGO
 
 from uavbls.checkpoint import load_checkpoint, manifest_path
+from uavbls.compose import compose_train_config
 from uavbls.golden import GOLDEN_FILE, fingerprint, golden_numbers, read_golden
 from uavbls.store import NON_DEFINING, read_record, read_study, run_key, stale_reason, write_record
-from uavbls.study import compose_train_config, dispatch, write_plan
+from uavbls.study import dispatch, write_plan
 
 
 def test_the_key_ignores_only_settings_that_cannot_move_a_number():

@@ -9,9 +9,9 @@ from omegaconf import OmegaConf
 
 from uavbls.algos.base import WARMUP_POLICIES
 from uavbls.baselines import BASELINES, make_baseline
+from uavbls.compose import compose_train_config
 from uavbls.envs import UavBlsEnv
 from uavbls.store import run_key
-from uavbls.study import compose_train_config
 from uavbls.train import Training
 from uavbls.validation import ConfigError
 from uavbls.warmup import DEMO_SEED_OFFSET
@@ -79,3 +79,16 @@ def test_the_default_warmup_keeps_the_key_of_records_made_before_it_existed():
     assert run_key(before) == run_key(cfg)
     assert run_key(compose_train_config([*tiny_overrides("sac"), "algo.warmup_policy=tour"])) != run_key(cfg)
     assert run_key(compose_train_config([*tiny_overrides("sac"), "algo.warmup_noise_std=0.5"])) != run_key(cfg)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "named"),
+    [
+        (["algo.init_random_frames=0"], "algo.init_random_frames is 0"),
+        # 4 envs × 20 slots: 200 warm-up frames are 3 episodes, 240 frames, of a 256-frame run
+        (["algo.init_random_frames=200", "train.total_frames=240"], "not less than train.total_frames=240"),
+    ],
+)
+def test_a_warmup_that_flies_nothing_or_everything_is_refused(tmp_path, overrides, named):
+    with pytest.raises(ConfigError, match=named):
+        training(tmp_path, "algo.warmup_policy=tour", *overrides)

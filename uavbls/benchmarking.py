@@ -22,14 +22,14 @@ import tensordict
 import torch
 import torchrl
 
+from uavbls.compose import compose_train_config
 from uavbls.config import Config, to_config
 from uavbls.hooks import TrainingHook
-from uavbls.study import compose_train_config
 
 if TYPE_CHECKING:
     from uavbls.train import Training
 
-# Under the overrides of every benchmark's config (``uavbls.study.compose_train_config``): the
+# Under the overrides of every benchmark's config (``uavbls.compose.compose_train_config``): the
 # logger off, on the CPU unless the overrides say otherwise, and in the per-frame regime, which
 # the benchmarks of docs/performance.md measure (``regime=parallel`` measures the default).
 BENCHMARK_DEFAULTS = ["logger=none", "device=cpu", "regime=per_frame"]

@@ -61,8 +61,8 @@ def algo_of(overrides: list[str]) -> str:
 
 def golden_numbers(overrides: list[str], observation: str) -> dict[str, Any]:
     """Every number a tiny run of ``overrides`` logs (timings excluded) and its final evaluation."""
+    from uavbls.compose import compose_train_config
     from uavbls.loggers import read_metrics
-    from uavbls.study import compose_train_config
     from uavbls.train import Training
 
     settings = [*SETTINGS, *SETTINGS_BY_ALGO.get(algo_of(overrides), SETTINGS_BY_ALGO["default"])]

@@ -18,8 +18,6 @@ on wall time or load, except the seconds it reports.
 
 from __future__ import annotations
 
-import copy
-import functools
 import json
 import logging
 import shutil
@@ -30,56 +28,14 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
-from hydra.core.global_hydra import GlobalHydra
-from hydra.core.singleton import Singleton
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from uavbls.conf import CONF_DIR
+from uavbls.compose import compose_train_config
 from uavbls.launch import multirun, run_module
 from uavbls.store import eval_curve, read_record, run_key, stale_reason, write_record
 
 log = logging.getLogger("uavbls.study")
-
-
-def compose_config(config_dir: Path, name: str, overrides: list[str]) -> DictConfig:
-    """Config ``name`` of ``config_dir`` with ``overrides``, composed as Hydra's CLI would; it
-    works inside a running Hydra app too (a launcher's job), whose global state it leaves as it was."""
-    saved = Singleton._instances.pop(GlobalHydra, None)
-    try:
-        with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
-            return compose(name, overrides=list(overrides))
-    finally:
-        Singleton._instances.pop(GlobalHydra, None)
-        if saved is not None:
-            Singleton._instances[GlobalHydra] = saved
-
-
-# Values a study varies across otherwise identical runs. Hydra sets a value override on the
-# composed config after the defaults (OmegaConf.update); so composing the rest once and setting
-# these on a copy gives the same config, where each composition costs about a second.
-PER_RUN_KEYS = ("seed", "run_name")
-
-
-def compose_train_config(overrides: list[str]) -> DictConfig:
-    """The config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    per_run = [o for o in overrides if o.split("=", 1)[0] in PER_RUN_KEYS]
-    cfg = copy.deepcopy(composed_train_config(tuple(o for o in overrides if o not in per_run)))
-    for override in OverridesParser.create().parse_overrides(per_run):
-        OmegaConf.update(cfg, override.key_or_group, override.value(), merge=True)
-    return cfg
-
-
-@functools.lru_cache(maxsize=64)
-def composed_train_config(overrides: tuple[str, ...]) -> DictConfig:
-    """``conf/config.yaml`` composed with ``overrides``, once per process (callers get copies)."""
-    from uavbls.schemas import register_configs
-
-    register_configs()
-    return compose_config(CONF_DIR, "config", list(overrides))
 
 
 # ---------------------------------------------------------------------------- the plan

@@ -219,7 +219,10 @@ class Training:
         # outputs, which draws from the env's generator: the saved stream is restored after it)
         state = self.restore() if resume else None
         if state is None and getattr(config.algo, "warmup_policy", "random") != "random":
+            started = time.perf_counter()
             frames = demonstrate(config, choices, agent, device)  # before the collector: it counts them
+            # the warm-up is training time, as the random one is: the clock starts with it
+            self.time_before_s = (time.perf_counter() - started, 0.0)
             print(f"Warm-up: {frames} frames of {config.algo.warmup_policy} in the replay buffer")
         self.collector = make_collector(config, self.env, agent, device, total_frames=self.total_frames)
         if state is not None:

@@ -20,6 +20,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from uavbls.envs import unwrap
+from uavbls.validation import ConfigError
 
 DEMO_SEED_OFFSET = 7_919  # the demonstrations' episode seed is the run's seed plus this
 
@@ -40,6 +41,25 @@ def noisy(policy, action_spec, std: float, generator: torch.Generator):
     return act
 
 
+def demonstration_episodes(config) -> int:
+    """Whole episodes of ``train.n_envs`` envs covering ``algo.init_random_frames``; refused by
+    name where they would fly nothing or the run's whole budget."""
+    algo, train = config.algo, config.train
+    if algo.init_random_frames == 0:
+        raise ConfigError(
+            f"algo.warmup_policy={algo.warmup_policy!r} needs warm-up frames: algo.init_random_frames is 0"
+        )
+    episode = train.n_envs * config.env.horizon_slots
+    episodes = math.ceil(algo.init_random_frames / episode)
+    if episodes * episode >= train.total_frames:
+        raise ConfigError(
+            f"algo.warmup_policy={algo.warmup_policy!r} flies {episodes} whole episodes of {train.n_envs} envs "
+            f"({episodes * episode} frames), not less than train.total_frames={train.total_frames}: "
+            "lower algo.init_random_frames or raise train.total_frames"
+        )
+    return episodes
+
+
 def demonstrate(config, choices, agent, device: torch.device) -> int:
     """Fill ``agent``'s replay buffer with ``config.algo.warmup_policy``'s noisy episodes (at least
     ``init_random_frames`` frames, whole episodes); returns the frames it added."""
@@ -47,10 +67,10 @@ def demonstrate(config, choices, agent, device: torch.device) -> int:
     from uavbls.builders import make_env
 
     algo = config.algo
+    episodes = demonstration_episodes(config)
     seed = config.seed + DEMO_SEED_OFFSET
     env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=seed)
-    horizon = unwrap(env).config.horizon_slots
-    episodes = math.ceil(algo.init_random_frames / (config.train.n_envs * horizon))
+    horizon = config.env.horizon_slots
     generator = torch.Generator(device="cpu").manual_seed(seed)
     policy = noisy(make_baseline(algo.warmup_policy, unwrap(env)), env.action_spec, algo.warmup_noise_std, generator)
     frames = 0

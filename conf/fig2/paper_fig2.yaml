@@ -39,7 +39,7 @@ baselines:
 # Learners trained outside this project's code, shown (kind "external") beside ours wherever the
 # store holds their records for the study, on the same env and held-out episodes; never trained here.
 external:
-  sb3_ppo: {label: SB3 PPO, command: python -m experiments.sb3_reference}
+  sb3_ppo: {label: SB3 PPO, module: experiments.sb3_reference}
 
 hydra:
   run:
