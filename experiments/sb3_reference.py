@@ -234,8 +234,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     model.learn(total_timesteps=10**15, callback=Watch())
     work_dir.mkdir(parents=True, exist_ok=True)
     model.save(work_dir / f"{VARIANT}_s{seed}.zip")
-    held_out_env = UavBlsEnv(env_config, batch_size=rules.held_out_episodes, seed=0)
-    summary, per_episode, trajectory = evaluate(held_out_env, policy, seed=rules.held_out_seed)
+    summary, per_episode, trajectory = held_out_evaluation(rules, policy)
     references = reference_summaries(curve_env, seed=rules.curve_seed)
     return {
         "study": study,
@@ -267,18 +266,23 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     }
 
 
-def score(rules: Rules, model_path: Path) -> dict[str, list[float]]:
-    """The saved model's per-episode scores on the study's held-out episodes, with today's code."""
-    from stable_baselines3 import PPO
-
+def held_out_evaluation(rules: Rules, policy):
+    """``policy`` on the study's held-out episodes, as its baselines are scored: (summary,
+    per-episode values, trajectory of episode 0)."""
     from experiments.paper_fig2 import typed_env
     from uavbls.envs import UavBlsEnv
     from uavbls.scoring import evaluate
 
-    torch.set_num_threads(1)
-    model = PPO.load(model_path, device="cpu")
     env = UavBlsEnv(typed_env(rules.env), batch_size=rules.held_out_episodes, seed=0)
-    return evaluate(env, sb3_eval_policy(model), seed=rules.held_out_seed)[1]
+    return evaluate(env, policy, seed=rules.held_out_seed)
+
+
+def score(rules: Rules, model_path: Path) -> dict[str, list[float]]:
+    """The saved model's per-episode scores on the study's held-out episodes, with today's code."""
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    return held_out_evaluation(rules, sb3_eval_policy(PPO.load(model_path, device="cpu")))[1]
 
 
 def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | None) -> list[Path]:

@@ -57,13 +57,14 @@ def defining_config(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
         OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else json.loads(json.dumps(cfg))
     )
     assert isinstance(container, dict)
-    neutral = NEUTRAL_DEFAULTS
-    for dotted in (*NON_DEFINING, *neutral):
+    for dotted in (*NON_DEFINING, *NEUTRAL_DEFAULTS):
         *parents, leaf = dotted.split(".")
         node: Any = container
         for part in parents:
             node = node.get(part, {}) if isinstance(node, dict) else {}
-        if isinstance(node, dict) and (dotted not in neutral or node.get(leaf, neutral[dotted]) == neutral[dotted]):
+        if not isinstance(node, dict):
+            continue
+        if dotted not in NEUTRAL_DEFAULTS or node.get(leaf) == NEUTRAL_DEFAULTS[dotted]:
             node.pop(leaf, None)
     return container
 
