@@ -21,8 +21,16 @@ is the one after a whole update, and the last evaluation is the policy that is s
 the record format of ``uavbls.study`` (curve against frames and seconds, held-out scores on the
 study's ``eval_episodes`` of ``eval_seed``), and is reused while its key (env, SB3 settings and
 version, seed, budgets, episodes) matches. ``experiments.paper_fig2`` lists it as an *external*
-policy beside the learners (``external`` in ``conf/fig2/paper_fig2.yaml``); it never trains it. A
-killed seed starts over (SB3 cannot resume bit for bit); the model is saved in ``--work-dir``.
+policy beside the learners (``external`` in ``conf/fig2/paper_fig2.yaml``); it never trains it. The
+model is saved in ``--work-dir``.
+
+**Resume.** After each evaluation the run's whole state goes to ``--work-dir`` as
+``sb3_ppo_s<seed>.resume.pt`` (policy and optimiser, SB3's counters and last observations, each
+env's simulator state, the torch, NumPy and Python random streams, the curve so far), written in
+one atomic rename and loaded with ``torch.load(weights_only=True)``. A killed or stopped seed
+continues from its last evaluation and ends with the same record as an unbroken run (tested), so a
+plateau of several hours can be reached over several sessions or cluster jobs. A resume file of
+another key is refused by name.
 
 Needs ``pip install -e ".[bench]"`` (Stable-Baselines3).
 """
@@ -32,6 +40,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import os
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -60,10 +69,10 @@ def missing_sb3_message() -> str | None:
 
 # ---------------------------------------------------------------------------------------- SB3
 class Clock:
-    """Training seconds with evaluations cut out."""
+    """Training seconds with evaluations cut out (``already``: seconds of an earlier, resumed part)."""
 
-    def __init__(self) -> None:
-        self.start, self.paused = time.perf_counter(), 0.0
+    def __init__(self, already: float = 0.0) -> None:
+        self.start, self.paused = time.perf_counter() - already, 0.0
 
     def seconds(self) -> float:
         return time.perf_counter() - self.start - self.paused
@@ -179,8 +188,83 @@ def record_key(rules: Rules, seed: int) -> str:
     return digest({"rules": dataclasses.asdict(rules), "sb3": sb3, "seed": seed})
 
 
+RESUME_FORMAT = 1
+
+
+def resume_path(work_dir: Path, seed: int) -> Path:
+    return work_dir / f"{VARIANT}_s{seed}.resume.pt"
+
+
+def save_progress(path: Path, model, key: str, progress: dict[str, Any]) -> None:
+    """Everything an SB3 PPO run needs to go on bit for bit from a rollout's start, as tensors and
+    plain containers, committed by one rename."""
+    import numpy as np
+
+    from uavbls.checkpoint import global_rng_state
+
+    envs = []
+    for monitored in model.env.envs:
+        state = monitored.unwrapped.env.save_state()
+        envs.append(
+            {
+                "rows": state.rows.to_dict(),
+                "rng": state.rng,
+                "noise_group": state.noise_group,
+                "episode_rewards": [float(r) for r in monitored.rewards],  # SB3's Monitor: its episode so far
+            }
+        )
+    payload = {
+        "format": RESUME_FORMAT,
+        "key": key,
+        "num_timesteps": model.num_timesteps,
+        "n_updates": model._n_updates,
+        "policy": model.policy.state_dict(),
+        "optimizer": model.policy.optimizer.state_dict(),
+        "last_obs": torch.from_numpy(np.array(model._last_obs)),
+        "last_episode_starts": torch.from_numpy(np.array(model._last_episode_starts)),
+        "envs": envs,
+        "rng": global_rng_state(),
+        "progress": progress,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_progress(path: Path, model, key: str) -> dict[str, Any]:
+    """Put ``model`` (built as :func:`sb3_model` builds it) where the run saved in ``path`` was;
+    returns its ``progress``. Loads no code; a file of another run is refused by name."""
+    from tensordict import TensorDict
+
+    from uavbls.checkpoint import CheckpointError, load_state_file, restore_global_rng_state
+    from uavbls.envs.uav_bls import SimulatorState
+
+    saved = load_state_file(path)
+    if not isinstance(saved, dict) or saved.get("format") != RESUME_FORMAT:
+        raise CheckpointError(f"{path} is not an SB3 reference resume file (format {RESUME_FORMAT})")
+    if saved["key"] != key:
+        raise CheckpointError(
+            f"{path} belongs to another run (key {saved['key']}, this one {key}): "
+            "remove it to train this seed from the start"
+        )
+    model.policy.load_state_dict(saved["policy"])
+    model.policy.optimizer.load_state_dict(saved["optimizer"])
+    model.num_timesteps, model._n_updates = saved["num_timesteps"], saved["n_updates"]
+    model._last_obs = saved["last_obs"].numpy()
+    model._last_episode_starts = saved["last_episode_starts"].numpy()
+    model.env.reset()  # through every wrapper (Monitor, Gymnasium's order check); the state is then overwritten
+    for monitored, state in zip(model.env.envs, saved["envs"], strict=True):
+        rows = TensorDict(state["rows"], batch_size=[1])
+        monitored.unwrapped.env.load_state(SimulatorState(rows, state["rng"], state["noise_group"]))
+        monitored.rewards = list(state["episode_rewards"])
+    restore_global_rng_state(saved["rng"])
+    return saved["progress"]
+
+
 def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Path, golden: str) -> dict[str, Any]:
-    """Train SB3's PPO on ``seed`` to its plateau (or the frame cap) and return its record."""
+    """Train SB3's PPO on ``seed`` to its plateau (or the frame cap), going on from its resume file
+    in ``work_dir`` where there is one, and return its record."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from experiments.paper_fig2 import typed_env
@@ -195,9 +279,19 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     curve_env = UavBlsEnv(env_config, batch_size=rules.curve_episodes, seed=seed)
     if model.observation_space.shape[-1] != curve_env.observation_spec["observation"].shape[-1]:
         raise RuntimeError("the Gymnasium view and the batched env disagree on the observation width")
-    clock = Clock()
-    curve: dict[str, list[float]] = {"frames": [], "updates": [], "train_s": []}
-    state = {"next_eval": rules.eval_every_frames, "stopped": None}
+    progress = {
+        "curve": {"frames": [], "updates": [], "train_s": []},
+        "next_eval": rules.eval_every_frames,
+        "wall_s": 0.0,
+    }
+    checkpoint = resume_path(work_dir, seed)
+    if checkpoint.exists():
+        progress = load_progress(checkpoint, model, key)
+        log.info("%s_s%d: resuming from %s at %d frames", VARIANT, seed, checkpoint, model.num_timesteps)
+    curve = progress["curve"]
+    clock = Clock(already=curve["train_s"][-1] if curve["train_s"] else 0.0)
+    start = time.perf_counter() - progress["wall_s"]
+    stopped: list[str] = []
 
     def evaluation() -> None:
         resume = clock.pause()
@@ -214,24 +308,27 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
         rewards = curve["eval/episode_reward"]
         log.info("%s_s%d: %d frames, %.0f s: %+.1f", VARIANT, seed, model.num_timesteps, clock.seconds(), rewards[-1])
         if rules.plateau_window is not None and plateau_reached(rewards, rules.plateau_window, rules.plateau_tolerance):
-            state["stopped"] = "plateau"
+            stopped.append("plateau")
         elif model.num_timesteps >= rules.frame_cap:
-            state["stopped"] = "total_frames"
+            stopped.append("total_frames")
+        else:
+            progress["wall_s"] = time.perf_counter() - start
+            save_progress(checkpoint, model, key, progress)
         resume()
 
     class Watch(BaseCallback):
         def _on_rollout_start(self) -> None:
             # A rollout begins after the update on the last one: the policy evaluated is whole.
-            if model.num_timesteps >= min(state["next_eval"], rules.frame_cap):
-                while state["next_eval"] <= model.num_timesteps:
-                    state["next_eval"] += rules.eval_every_frames
+            if model.num_timesteps >= min(progress["next_eval"], rules.frame_cap):
+                while progress["next_eval"] <= model.num_timesteps:
+                    progress["next_eval"] += rules.eval_every_frames
                 evaluation()
 
         def _on_step(self) -> bool:
-            return state["stopped"] is None
+            return not stopped
 
-    start = time.perf_counter()
-    model.learn(total_timesteps=10**15, callback=Watch())
+    # The same total as an unbroken run's, so SB3's progress (and any schedule) is the same.
+    model.learn(total_timesteps=10**15 - model.num_timesteps, callback=Watch(), reset_num_timesteps=False)
     work_dir.mkdir(parents=True, exist_ok=True)
     model.save(work_dir / f"{VARIANT}_s{seed}.zip")
     summary, per_episode, trajectory = held_out_evaluation(rules, policy)
@@ -246,7 +343,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
         "commit": git_commit(REPO),
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "config": {"rules": dataclasses.asdict(rules), "sb3": {"class": "PPO", "n_envs": N_ENVS, "defaults": True}},
-        "stopped": state["stopped"],
+        "stopped": stopped[0],
         "frames": curve["frames"][-1],  # the evaluated (and scored) policy's frames
         "updates": curve["updates"][-1],  # SB3's count: epochs over rollouts
         "train_s": curve["train_s"][-1],  # information only
@@ -314,6 +411,7 @@ def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | Non
             log.info("%s_s%d: training (%s)", VARIANT, seed, reason)
             record = train_and_score(cfg.name, rules, seed, key, work, golden)
             write_record(path, record)
+            resume_path(work, seed).unlink(missing_ok=True)  # the record stands for the run now
             log.info(
                 "%s_s%d: %s after %d frames, held-out reward %+.1f; record %s",
                 VARIANT,
@@ -339,7 +437,13 @@ def main(argv: list[str] | None = None) -> None:
     problem = missing_sb3_message()
     if problem:
         parser.exit(2, problem + "\n")
-    for path in run(args.overrides, args.seeds, args.work_dir):
+    from uavbls.checkpoint import CheckpointError
+
+    try:
+        paths = run(args.overrides, args.seeds, args.work_dir)
+    except CheckpointError as error:
+        parser.exit(2, f"{error}\n")
+    for path in paths:
         print(path)
 
 

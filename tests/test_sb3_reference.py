@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -52,6 +56,60 @@ def test_sb3_ppo_is_held_to_the_study_ppo_runs_rules_and_its_record_is_reused(tm
     rescored = run_cli("experiments.sb3_reference", args, cwd=REPO, timeout=300)
     assert rescored.returncode == 0 and "the same numbers: kept" in rescored.stderr, rescored.stderr[-2000:]
     assert json.loads(path.read_text()) == {**record, "schema": record["schema"]}
+
+
+def test_a_killed_sb3_run_resumes_from_its_last_evaluation_to_the_unbroken_runs_record(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    # Cap of three rollouts; the tiny plateau rule (window 1) stops it at its second evaluation.
+    study = [*TINY_SB3[:-1], "+frame_caps.ppo=49152"]
+
+    def args(name):
+        return [*study, f"out_dir={tmp_path / name}", "--seeds", "0", "--work-dir", str(tmp_path / f"work_{name}")]
+
+    unbroken = run_cli("experiments.sb3_reference", args("unbroken"), cwd=REPO, timeout=600)
+    assert unbroken.returncode == 0, unbroken.stderr[-3000:]
+    # The same run, killed (SIGKILL: no handler runs) once its first evaluation is on disk
+    resume_file = tmp_path / "work_broken" / "sb3_ppo_s0.resume.pt"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
+    killed = subprocess.Popen(
+        [sys.executable, "-m", "experiments.sb3_reference", *args("broken")],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 600
+    while not resume_file.exists() and killed.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    killed.kill()
+    killed.wait()
+    assert resume_file.exists() and not (tmp_path / "broken" / "store" / "sb3_ppo_s0.json").exists()
+    resumed = run_cli("experiments.sb3_reference", args("broken"), cwd=REPO, timeout=600)
+    assert resumed.returncode == 0 and "resuming from" in resumed.stderr, resumed.stderr[-3000:]
+    assert not resume_file.exists()  # the record stands for the run now
+
+    def numbers(name):
+        record = json.loads((tmp_path / name / "store" / "sb3_ppo_s0.json").read_text())
+        record["curve"].pop("train_s")
+        return {k: v for k, v in record.items() if k not in ("finished_utc", "train_s", "wall_s")}
+
+    whole, pieced = numbers("unbroken"), numbers("broken")
+    assert whole["curve"]["frames"] == [16384, 32768] and whole["stopped"] == "plateau"
+    assert pieced == whole
+
+
+def test_a_resume_file_of_another_run_is_refused_by_name(tmp_path):
+    import torch
+
+    from uavbls.checkpoint import CheckpointError
+
+    path = tmp_path / "sb3_ppo_s0.resume.pt"
+    torch.save({"format": sb3_reference.RESUME_FORMAT, "key": "k-old"}, path)
+    with pytest.raises(CheckpointError, match=r"belongs to another run \(key k-old, this one k-new\)"):
+        sb3_reference.load_progress(path, model=None, key="k-new")
+    path.write_bytes(b"not a torch file")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        sb3_reference.load_progress(path, model=None, key="k-new")
 
 
 def test_a_cadence_sb3_cannot_keep_is_refused_by_name():

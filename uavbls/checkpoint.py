@@ -216,8 +216,9 @@ def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dic
     return {**state, "manifest": manifest, "folder": folder}
 
 
-def rng_state(env_generator: torch.Generator) -> dict[str, Any]:
-    """Every random stream a training run draws from, as tensors (safe to load with weights_only)."""
+def global_rng_state() -> dict[str, Any]:
+    """The process-wide random streams (torch, NumPy's legacy global, CUDA where present), as
+    tensors and numbers (safe to load with weights_only)."""
     import numpy as np
 
     _, keys, pos, has_gauss, cached = np.random.get_state(legacy=True)
@@ -227,22 +228,30 @@ def rng_state(env_generator: torch.Generator) -> dict[str, Any]:
         "numpy_pos": int(pos),
         "numpy_has_gauss": int(has_gauss),
         "numpy_cached_gaussian": float(cached),
-        "env": env_generator.get_state(),
     }
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
-def restore_rng_state(state: dict[str, Any], env_generator: torch.Generator) -> None:
+def restore_global_rng_state(state: dict[str, Any]) -> None:
     import numpy as np
 
     torch.set_rng_state(state["torch"])
     keys = state["numpy_keys"].numpy().astype(np.uint32)
     np.random.set_state(("MT19937", keys, state["numpy_pos"], state["numpy_has_gauss"], state["numpy_cached_gaussian"]))
-    env_generator.set_state(state["env"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def rng_state(env_generator: torch.Generator) -> dict[str, Any]:
+    """Every random stream a training run draws from, as tensors (safe to load with weights_only)."""
+    return {**global_rng_state(), "env": env_generator.get_state()}
+
+
+def restore_rng_state(state: dict[str, Any], env_generator: torch.Generator) -> None:
+    restore_global_rng_state(state)
+    env_generator.set_state(state["env"])
 
 
 def save_replay(buffer: Any, directory: Path) -> None:
