@@ -86,16 +86,21 @@ def sb3_model(learner: str, env_config: Any, seed: int):
     """SB3's SAC (one env) or PPO (``N_ENVS`` envs) at its defaults on the Gymnasium view of ``env_config``."""
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import Logger
 
     from uavbls.envs.gym import ENV_ID
 
     if learner == "sb3_sac":
         env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"config": env_config})
-        return SAC("MlpPolicy", env, seed=seed, device="cpu")
-    if learner == "sb3_ppo":
+        model = SAC("MlpPolicy", env, seed=seed, device="cpu")
+    elif learner == "sb3_ppo":
         env = make_vec_env(ENV_ID, n_envs=N_ENVS, seed=seed, env_kwargs={"config": env_config})
-        return PPO("MlpPolicy", env, seed=seed, device="cpu")
-    raise ValueError(f"learner={learner!r} is not an SB3 learner: sb3_sac or sb3_ppo")
+        model = PPO("MlpPolicy", env, seed=seed, device="cpu")
+    else:
+        raise ValueError(f"learner={learner!r} is not an SB3 learner: sb3_sac or sb3_ppo")
+    # SB3's default logger makes a folder in /tmp on every learn() even with nothing to write.
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def sb3_eval_policy(model):
