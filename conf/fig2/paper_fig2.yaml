@@ -20,6 +20,11 @@ variants:
   # flies one noisy Tour episode on every env (256 envs × 200 slots = 51 200 frames) where SAC-PP's
   # flies 10 240 frames of random actions. Train it with algorithms=[sac_pp_tour].
   sac_pp_tour: {label: SAC-PP + Tour warm-up, overrides: [algo=sac_pp, algo.warmup_policy=tour, algo.init_random_frames=51_200]}
+  # [PLANNER]'s PPO diagnostic, not in the paper: our PPO with Stable-Baselines3's update schedule
+  # (8 envs × 2048-slot rollouts = 16 384 frames, 10 epochs of minibatches of 64: 2560 gradient
+  # steps per rollout, 160 times the parallel regime's per frame), and nothing else changed. Beside
+  # SB3's PPO under the same rules it says whether SB3's lead is its schedule or the rest of it.
+  ppo_sb3_schedule: {label: PPO at SB3's schedule, overrides: [algo=ppo, train.n_envs=8, algo.frames_per_batch=16_384, algo.minibatch_size=64, algo.epochs=10]}
 algorithms: [sac_pp, sac_per, sac_performer, sac, tqc, td3, ppo]
 
 # Non-learning policies (uavbls/baselines.py), evaluated on the same env, episode seed and episodes.

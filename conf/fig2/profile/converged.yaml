@@ -25,6 +25,7 @@ seeds: [0, 1, 2, 3, 4]
 total_frames: 3_072_000
 frame_caps:
   ppo: 50_331_648
+  ppo_sb3_schedule: 50_331_648  # PPO's, as it is PPO
 plateau_window: 5
 plateau_tolerance: 10.0
 curve_key: eval/episode_reward
