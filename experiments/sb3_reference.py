@@ -26,11 +26,12 @@ model is saved in ``--work-dir``.
 
 **Resume.** After each evaluation the run's whole state goes to ``--work-dir`` as
 ``sb3_ppo_s<seed>.resume.pt`` (policy and optimiser, SB3's counters and last observations, each
-env's simulator state, the torch, NumPy and Python random streams, the curve so far), written in
+env's simulator state, the torch and NumPy random streams, the curve so far), written in
 one atomic rename and loaded with ``torch.load(weights_only=True)``. A killed or stopped seed
 continues from its last evaluation and ends with the same record as an unbroken run (tested), so a
 plateau of several hours can be reached over several sessions or cluster jobs. A resume file of
-another key is refused by name.
+another run (key), or made before a change that moved the env or the baselines (fingerprint), is
+refused by name.
 
 Needs ``pip install -e ".[bench]"`` (Stable-Baselines3).
 """
@@ -200,7 +201,7 @@ def resume_path(work_dir: Path, seed: int) -> Path:
     return work_dir / f"{VARIANT}_s{seed}.resume.pt"
 
 
-def save_progress(path: Path, model, key: str, progress: dict[str, Any]) -> None:
+def save_progress(path: Path, model, key: str, golden: str, progress: dict[str, Any]) -> None:
     """Everything an SB3 PPO run needs to go on bit for bit from a rollout's start, as tensors and
     plain containers, committed by one rename."""
     import numpy as np
@@ -221,6 +222,7 @@ def save_progress(path: Path, model, key: str, progress: dict[str, Any]) -> None
     payload = {
         "format": RESUME_FORMAT,
         "key": key,
+        "golden": golden,  # the env and baselines' fingerprint when it was made
         "num_timesteps": model.num_timesteps,
         "n_updates": model._n_updates,
         "policy": model.policy.state_dict(),
@@ -237,33 +239,43 @@ def save_progress(path: Path, model, key: str, progress: dict[str, Any]) -> None
     os.replace(tmp, path)
 
 
-def load_progress(path: Path, model, key: str) -> dict[str, Any]:
+def load_progress(path: Path, model, key: str, golden: str) -> dict[str, Any]:
     """Put ``model`` (built as :func:`sb3_model` builds it) where the run saved in ``path`` was;
-    returns its ``progress``. Loads no code; a file of another run is refused by name."""
+    returns its ``progress``. Loads no code; a file of another run (``key``), or made before a
+    change that moved the env or the baselines (``golden``), is refused by name."""
     from tensordict import TensorDict
 
     from uavbls.checkpoint import CheckpointError, load_state_file, restore_global_rng_state
     from uavbls.envs.uav_bls import SimulatorState
+    from uavbls.validation import first_line
 
     saved = load_state_file(path)
     if not isinstance(saved, dict) or saved.get("format") != RESUME_FORMAT:
         raise CheckpointError(f"{path} is not an SB3 reference resume file (format {RESUME_FORMAT})")
-    if saved["key"] != key:
+    if saved.get("key") != key:
         raise CheckpointError(
-            f"{path} belongs to another run (key {saved['key']}, this one {key}): "
+            f"{path} belongs to another run (key {saved.get('key')}, this one {key}): "
             "remove it to train this seed from the start"
         )
-    model.policy.load_state_dict(saved["policy"])
-    model.policy.optimizer.load_state_dict(saved["optimizer"])
-    model.num_timesteps, model._n_updates = saved["num_timesteps"], saved["n_updates"]
-    model._last_obs = saved["last_obs"].numpy()
-    model._last_episode_starts = saved["last_episode_starts"].numpy()
-    model.env.reset()  # through every wrapper (Monitor, Gymnasium's order check); the state is then overwritten
-    for monitored, state in zip(model.env.envs, saved["envs"], strict=True):
-        rows = TensorDict(state["rows"], batch_size=[1])
-        monitored.unwrapped.env.load_state(SimulatorState(rows, state["rng"], state["noise_group"]))
-        monitored.rewards = list(state["episode_rewards"])
-    restore_global_rng_state(saved["rng"])
+    if saved.get("golden") != golden:
+        raise CheckpointError(
+            f"{path} was made before a change that moved the env or the baselines (fingerprint "
+            f"{saved.get('golden')}, now {golden}): remove it to train this seed from the start"
+        )
+    try:
+        model.policy.load_state_dict(saved["policy"])
+        model.policy.optimizer.load_state_dict(saved["optimizer"])
+        model.num_timesteps, model._n_updates = saved["num_timesteps"], saved["n_updates"]
+        model._last_obs = saved["last_obs"].numpy()
+        model._last_episode_starts = saved["last_episode_starts"].numpy()
+        model.env.reset()  # through every wrapper (Monitor, Gymnasium's order check); the state is then overwritten
+        for monitored, state in zip(model.env.envs, saved["envs"], strict=True):
+            rows = TensorDict(state["rows"], batch_size=[1])
+            monitored.unwrapped.env.load_state(SimulatorState(rows, state["rng"], state["noise_group"]))
+            monitored.rewards = list(state["episode_rewards"])
+        restore_global_rng_state(saved["rng"])
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as error:
+        raise CheckpointError(f"{path} is not a usable SB3 reference resume file: {first_line(error)}") from None
     return saved["progress"]
 
 
@@ -291,7 +303,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     }
     checkpoint = resume_path(work_dir, seed)
     if checkpoint.exists():
-        progress = load_progress(checkpoint, model, key)
+        progress = load_progress(checkpoint, model, key, golden)
         log.info("%s_s%d: resuming from %s at %d frames", VARIANT, seed, checkpoint, model.num_timesteps)
     curve = progress["curve"]
     clock = Clock(already=curve["train_s"][-1] if curve["train_s"] else 0.0)
@@ -318,7 +330,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
             stopped.append("total_frames")
         else:
             progress["wall_s"] = time.perf_counter() - start
-            save_progress(checkpoint, model, key, progress)
+            save_progress(checkpoint, model, key, golden, progress)
         resume()
 
     class Watch(BaseCallback):

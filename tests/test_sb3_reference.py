@@ -27,6 +27,7 @@ TINY_SB3 = [
 ]
 
 
+@pytest.mark.slow
 def test_sb3_ppo_is_held_to_the_study_ppo_runs_rules_and_its_record_is_reused(tmp_path):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "fig2"
@@ -58,32 +59,45 @@ def test_sb3_ppo_is_held_to_the_study_ppo_runs_rules_and_its_record_is_reused(tm
     assert json.loads(path.read_text()) == {**record, "schema": record["schema"]}
 
 
-def test_a_killed_sb3_run_resumes_from_its_last_evaluation_to_the_unbroken_runs_record(tmp_path):
+@pytest.mark.slow
+def test_a_twice_killed_sb3_run_resumes_each_time_to_the_unbroken_runs_record(tmp_path):
     pytest.importorskip("stable_baselines3")
-    # Cap of three rollouts; the tiny plateau rule (window 1) stops it at its second evaluation.
-    study = [*TINY_SB3[:-1], "+frame_caps.ppo=49152"]
+    import torch
+
+    # No plateau stop: four rollouts to the frame cap, an evaluation after each.
+    study = [*TINY_SB3[:-1], "+frame_caps.ppo=65536", "plateau_window=null"]
 
     def args(name):
         return [*study, f"out_dir={tmp_path / name}", "--seeds", "0", "--work-dir", str(tmp_path / f"work_{name}")]
 
     unbroken = run_cli("experiments.sb3_reference", args("unbroken"), cwd=REPO, timeout=600)
     assert unbroken.returncode == 0, unbroken.stderr[-3000:]
-    # The same run, killed (SIGKILL: no handler runs) once its first evaluation is on disk
     resume_file = tmp_path / "work_broken" / "sb3_ppo_s0.resume.pt"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
-    killed = subprocess.Popen(
-        [sys.executable, "-m", "experiments.sb3_reference", *args("broken")],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 600
-    while not resume_file.exists() and killed.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.2)
-    killed.kill()
-    killed.wait()
-    assert resume_file.exists() and not (tmp_path / "broken" / "store" / "sb3_ppo_s0.json").exists()
+
+    def evaluations_saved() -> int:
+        try:
+            return len(torch.load(resume_file, weights_only=True)["progress"]["curve"]["frames"])
+        except (OSError, RuntimeError, EOFError):
+            return 0
+
+    # Killed (SIGKILL: no handler runs) once its first evaluation is saved, then, resumed, once
+    # its second is: the resumed run saves as the first did.
+    for saved in (1, 2):
+        killed = subprocess.Popen(
+            [sys.executable, "-m", "experiments.sb3_reference", *args("broken")],
+            cwd=REPO,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        deadline = time.monotonic() + 600
+        while evaluations_saved() < saved and killed.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        killed.kill()
+        killed.wait()
+        assert evaluations_saved() == saved
+    assert not (tmp_path / "broken" / "store" / "sb3_ppo_s0.json").exists()
     resumed = run_cli("experiments.sb3_reference", args("broken"), cwd=REPO, timeout=600)
     assert resumed.returncode == 0 and "resuming from" in resumed.stderr, resumed.stderr[-3000:]
     assert not resume_file.exists()  # the record stands for the run now
@@ -94,22 +108,28 @@ def test_a_killed_sb3_run_resumes_from_its_last_evaluation_to_the_unbroken_runs_
         return {k: v for k, v in record.items() if k not in ("finished_utc", "train_s", "wall_s")}
 
     whole, pieced = numbers("unbroken"), numbers("broken")
-    assert whole["curve"]["frames"] == [16384, 32768] and whole["stopped"] == "plateau"
+    assert whole["curve"]["frames"] == [16384, 32768, 49152, 65536] and whole["stopped"] == "total_frames"
     assert pieced == whole
 
 
-def test_a_resume_file_of_another_run_is_refused_by_name(tmp_path):
+def test_a_resume_file_of_another_run_or_older_code_is_refused_by_name(tmp_path):
     import torch
 
     from uavbls.checkpoint import CheckpointError
 
     path = tmp_path / "sb3_ppo_s0.resume.pt"
-    torch.save({"format": sb3_reference.RESUME_FORMAT, "key": "k-old"}, path)
+    torch.save({"format": sb3_reference.RESUME_FORMAT, "key": "k-old", "golden": "g"}, path)
     with pytest.raises(CheckpointError, match=r"belongs to another run \(key k-old, this one k-new\)"):
-        sb3_reference.load_progress(path, model=None, key="k-new")
+        sb3_reference.load_progress(path, model=None, key="k-new", golden="g")
+    with pytest.raises(CheckpointError, match=r"moved the env or the baselines \(fingerprint g, now g2\)"):
+        sb3_reference.load_progress(path, model=None, key="k-old", golden="g2")
+    # the right run, but a file that lacks what a resume needs: one line, no traceback
+    with pytest.raises(CheckpointError, match=r"is not a usable SB3 reference resume file: 'policy'"):
+        model = SimpleNamespace(policy=SimpleNamespace(load_state_dict=lambda state: None))
+        sb3_reference.load_progress(path, model=model, key="k-old", golden="g")
     path.write_bytes(b"not a torch file")
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
-        sb3_reference.load_progress(path, model=None, key="k-new")
+        sb3_reference.load_progress(path, model=None, key="k-new", golden="g")
 
 
 def test_a_cadence_sb3_cannot_keep_is_refused_by_name():
