@@ -70,15 +70,17 @@ BASELINES = (
     ("tour", "Tour", "tour", {}),
     ("greedy_full", "Greedy (P_max)", "greedy", {"power": "full"}),
 )
-LABELS = {
-    "sac_pp": "SAC-PP",
-    "sac_per": "SAC+PER",
-    "sac_performer": "SAC+Performer",
-    "sac": "SAC",
-    "ppo": "PPO",
-    "td3": "TD3",
-    "tqc": "TQC",
-}
+# A reward gap this small, as a share of the planner's reward, is not split into its terms: each
+# share would be the difference of two large terms over a near-zero gap (noise over noise).
+SPLIT_GAP_OVER = 0.05
+
+
+def variant_label(variant: str) -> str:
+    """The study's label of a variant (conf/fig2/paper_fig2.yaml), or its id."""
+    variants = OmegaConf.load(REPO / "conf" / "fig2" / "paper_fig2.yaml").variants
+    return variants[variant].label if variant in variants else variant
+
+
 RUN_NAME = re.compile(r"^(?P<variant>.+)_s(?P<seed>\d+)-(?P<key>[0-9a-f]+)$")
 
 
@@ -421,7 +423,7 @@ def analyse(
     by_variant = {}
     for variant, names in variants.items():
         by_variant[variant] = {
-            "label": LABELS.get(variant, variant),
+            "label": variant_label(variant),
             "runs": names,
             "metrics": over_seeds([policies[n]["metrics"] for n in names]),
             "gap_to_planner": over_seeds([policies[n]["gap_to_planner"] for n in names]),
@@ -525,7 +527,10 @@ def tables(result: dict[str, Any]) -> str:
     ]
     for label, m, s in rows:
         g = gap(planner, m)
-        shares = " / ".join(f"{100 * g[f'{t}_share']:.0f} %" for t in TERMS) if g["reward"] else "—"
+        if abs(g["reward"]) >= SPLIT_GAP_OVER * abs(planner["reward"]):
+            shares = " / ".join(f"{100 * g[f'{t}_share']:.0f} %" for t in TERMS)
+        else:
+            shares = f"— (within {100 * SPLIT_GAP_OVER:.0f} % of the planner)" if g["reward"] else "—"
         lines.append(
             f"| {label} | {_cell(m, s, 'reward', '+.1f')} | {_cell(m, s, 'terms/energy', '+.1f')} | "
             f"{_cell(m, s, 'terms/data', '+.1f')} | {_cell(m, s, 'terms/fairness', '+.1f')} | "
