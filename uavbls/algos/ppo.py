@@ -81,6 +81,12 @@ class Ppo(Algorithm):
             normalize_advantage=algo.normalize_advantage,
         )
         self.compute_losses = self.compile_loss(self.loss_module)
+        keys = self.loss_module.tensor_keys
+        self.update_keys = sorted(
+            {key for key in self.loss_module.in_keys if not (isinstance(key, tuple) and key[0] == "next")}
+            | {keys.advantage, keys.value_target, keys.value},
+            key=str,
+        )
 
     def param_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
         return {"policy": (self.loss_module.parameters(), self.algo.lr)}  # actor and critic, one Adam
@@ -99,7 +105,9 @@ class Ppo(Algorithm):
         self.frames += batch.numel()
         with torch.no_grad():
             self.advantage(batch)
-        flat = batch.reshape(-1)
+        # Only what the loss reads: indexing every env metric and the whole "next" step for each
+        # minibatch of 64 cost about a tenth of an update.
+        flat = batch.reshape(-1).select(*self.update_keys)
         if algo.anneal_lr:
             for group in self.optimizers["policy"].param_groups:
                 group["lr"] = algo.lr * max(0.0, 1.0 - self.frames / self.config.train.total_frames)
