@@ -96,7 +96,7 @@ def test_a_twice_killed_sb3_run_resumes_each_time_to_the_unbroken_runs_record(tm
             time.sleep(0.2)
         killed.kill()
         killed.wait()
-        assert evaluations_saved() == saved
+        assert evaluations_saved() >= saved  # a save may land in the 0.2 s before the kill
     assert not (tmp_path / "broken" / "store" / "sb3_ppo_s0.json").exists()
     resumed = run_cli("experiments.sb3_reference", args("broken"), cwd=REPO, timeout=600)
     assert resumed.returncode == 0 and "resuming from" in resumed.stderr, resumed.stderr[-3000:]
