@@ -157,7 +157,6 @@ class Fig2Config:
     confidence: float = 0.95
     n_boot: int = 2000  # bootstrap replicates
     stats_seed: int = 0
-    run_timeout_s: float | None = None  # a training or evaluation subprocess that runs longer fails its job
 
     def __post_init__(self) -> None:
         if self.jobs is not None and self.jobs < 1:
@@ -244,7 +243,6 @@ def study_plan(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> 
         "work_dir": str(out_dir),
         "threads": cfg.threads,
         "commit": git_commit(REPO),
-        "run_timeout_s": cfg.run_timeout_s,
         "eval": {"episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "checkpoint": cfg.checkpoint},
         "golden": {run.variant: golden[run.variant]["fingerprint"] for run in runs},
         "runs": {run.name: {"variant": run.variant, "seed": run.seed, "overrides": run.overrides} for run in runs},

@@ -15,12 +15,15 @@ trials): each job of its plan is ``{"module": ..., "args": [...]}`` and runs as 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import re
 import subprocess
 import sys
+import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,16 +53,37 @@ def quoted(path: Path) -> str:
     return f"'{text}'"
 
 
-def run_module(module: str, args: list[str], *, threads: int, log_path: Path, timeout_s: float | None = None) -> None:
+@contextlib.contextmanager
+def output_to(log_path: Path, heading: str) -> Iterator[None]:
+    """Send this process's stdout and stderr (file descriptors 1 and 2, so C extensions' and
+    loggers' output too) to ``log_path`` for the block, after a ``heading`` line; an exception
+    leaving the block is written there with its traceback as well."""
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stdout.flush(), sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    with open(log_path, "a") as out:
+        out.write(f"{heading}\n")
+        out.flush()
+        os.dup2(out.fileno(), 1), os.dup2(out.fileno(), 2)
+        try:
+            yield
+        except BaseException:
+            traceback.print_exc()
+            raise
+        finally:
+            sys.stdout.flush(), sys.stderr.flush()
+            os.dup2(saved[0], 1), os.dup2(saved[1], 2)
+            os.close(saved[0]), os.close(saved[1])
+
+
+def run_module(module: str, args: list[str], *, threads: int, log_path: Path) -> None:
     """``python -m <module> <args>`` with ``threads`` torch threads, its output in ``log_path``."""
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "WANDB_SILENT": "true"}
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with open(log_path, "a") as out:
         out.write(f"$ python -m {module} {' '.join(args)}\n")
         out.flush()
-        result = subprocess.run(
-            [sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT, env=env, timeout=timeout_s
-        )
+        result = subprocess.run([sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT, env=env)
     if result.returncode != 0:
         tail = log_path.read_text()[-2000:]
         raise RuntimeError(f"python -m {module} failed (exit {result.returncode}); see {log_path}:\n{tail}")

@@ -12,8 +12,10 @@ over a SLURM cluster. Each job trains or reuses its one run (:func:`train_or_reu
 whose key and golden fingerprint match is kept; otherwise the run trains (resuming its own
 unfinished folder, whose name carries the key), is scored on the held-out episodes and writes
 its record, and drops its checkpoint's replay buffer (the policy stays, so the run can be
-evaluated again; a plan with ``"keep_replay": true`` keeps it). Nothing a record holds depends
-on wall time or load, except the seconds it reports.
+evaluated again; a plan with ``"keep_replay": true`` keeps it). The job trains and evaluates in
+its own process, as ``uavbls.train`` and ``uavbls.evaluate`` would (their output in the run's
+``logs/<run>_train.log`` and ``_eval.log``): another interpreter per step would pay torch's
+imports again. Nothing a record holds depends on wall time or load, except the seconds it reports.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from uavbls.compose import compose_train_config
-from uavbls.launch import multirun, run_module
+from uavbls.launch import multirun, output_to
 from uavbls.store import eval_curve, read_record, run_key, stale_reason, write_record
 
 log = logging.getLogger("uavbls.study")
@@ -56,7 +58,7 @@ def write_plan(path: Path, plan: dict[str, Any]) -> Path:
 # ---------------------------------------------------------------------------- one job
 def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     """Make sure the store holds a current record of run ``name``; returns what was done."""
-    from uavbls.checkpoint import drop_replay, has_checkpoint
+    from uavbls.checkpoint import drop_replay
     from uavbls.loggers import read_metrics
 
     if name not in plan["runs"]:
@@ -73,30 +75,11 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     work = Path(plan["work_dir"])
     run_dir = work / "runs" / f"{name}-{key}"  # the key in the name: a folder only ever holds its own config
     train_log = work / "logs" / f"{name}-{key}_train.log"
-    threads = int(plan["threads"])
+    eval_log = work / "logs" / f"{name}-{key}_eval.log"
     start = time.perf_counter()
     if not (run_dir / "eval_summary.json").exists():
-        if has_checkpoint(run_dir / "checkpoints"):
-            args = [f"resume={run_dir}"]  # resumed runs continue bit for bit (docs/reliability.md)
-        else:
-            shutil.rmtree(run_dir, ignore_errors=True)
-            args = [*spec["overrides"], f"hydra.run.dir={run_dir}"]
-        run_module("uavbls.train", args, threads=threads, log_path=train_log, timeout_s=plan.get("run_timeout_s"))
-    held_out = plan["eval"]
-    shutil.rmtree(run_dir / "evaluation", ignore_errors=True)
-    run_module(
-        "uavbls.evaluate",
-        [
-            f"run_dir={run_dir}",
-            f"episodes={held_out['episodes']}",
-            f"seed={held_out['seed']}",
-            f"checkpoint={held_out.get('checkpoint', 'latest')}",
-            "device=cpu",
-        ],
-        threads=threads,
-        log_path=work / "logs" / f"{name}-{key}_eval.log",
-        timeout_s=plan.get("run_timeout_s"),
-    )
+        train_run(spec["overrides"], run_dir, threads=int(plan["threads"]), log_path=train_log)
+    evaluate_held_out(run_dir, plan["eval"], threads=int(plan["threads"]), log_path=eval_log)
     trained = json.loads((run_dir / "eval_summary.json").read_text())
     scored = json.loads((run_dir / "evaluation" / "eval_summary.json").read_text())
     curve = eval_curve(read_metrics(run_dir))
@@ -140,6 +123,53 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
         freed = drop_replay(run_dir / "checkpoints")
         log.info("%s: dropped its replay buffer (%.1f GB), kept its policy", name, freed / 1e9)
     return {"run": name, "action": "trained", "record": str(record_path)}
+
+
+def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Path) -> None:
+    """``python -m uavbls.train <overrides> hydra.run.dir=<run_dir>``, in this process (a job pays
+    no second interpreter's imports), or its ``resume=<run_dir>`` when the folder holds a checkpoint;
+    the output goes to ``log_path``. An expected failure raises one line naming the run and log."""
+    import torch
+
+    from uavbls.builders import load_run_config
+    from uavbls.checkpoint import CheckpointError, has_checkpoint
+    from uavbls.train import Interrupted, NonFiniteError, error_message, run
+    from uavbls.validation import ConfigError
+
+    torch.set_num_threads(threads)  # the run's own threads= override, if it has one, applies over this
+    resume = has_checkpoint(run_dir / "checkpoints")  # resumed runs continue bit for bit (docs/reliability.md)
+    command = f"resume={run_dir}" if resume else " ".join([*overrides, f"hydra.run.dir={run_dir}"])
+    try:
+        with output_to(log_path, f"$ python -m uavbls.train {command}"):
+            if resume:
+                run(load_run_config(run_dir), run_dir, resume=True)
+            else:
+                shutil.rmtree(run_dir, ignore_errors=True)
+                run(compose_train_config(overrides), run_dir, overrides=list(overrides))
+    except (ConfigError, CheckpointError, NonFiniteError, Interrupted) as error:
+        raise RuntimeError(f"{error_message(error, run_dir)[0]} (log: {log_path})") from None
+
+
+def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, log_path: Path) -> None:
+    """``python -m uavbls.evaluate`` of the run on the plan's held-out episodes, in this process;
+    writes ``<run_dir>/evaluation/eval_summary.json``, its output to ``log_path``."""
+    import torch
+
+    from uavbls.config import EvaluateConfig
+    from uavbls.evaluate import evaluate_run
+
+    args = EvaluateConfig(
+        run_dir=str(run_dir),
+        episodes=int(held_out["episodes"]),
+        seed=int(held_out["seed"]),
+        checkpoint=str(held_out.get("checkpoint", "latest")),
+        device="cpu",
+    )
+    shutil.rmtree(run_dir / "evaluation", ignore_errors=True)
+    torch.set_num_threads(threads)
+    command = f"run_dir={run_dir} episodes={args.episodes} seed={args.seed} checkpoint={args.checkpoint} device=cpu"
+    with output_to(log_path, f"$ python -m uavbls.evaluate {command}"), torch.no_grad():
+        evaluate_run(args)
 
 
 def dispatch(plan_path: Path, names: list[str], **launch: Any) -> None:
