@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from filelock import FileLock
 from hydra import compose, initialize_config_dir
 
 from uavbls.schemas import register_configs
@@ -64,3 +66,42 @@ def run_cli(module: str, args: list[str], cwd: Path, timeout: float = 300) -> su
     return subprocess.run(
         [sys.executable, "-m", module, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
     )
+
+
+class TinyRuns:
+    """Tiny runs, one per algorithm, trained by the real CLI (``tiny_overrides(algo)`` with plots
+    on) once per test session and shared by every xdist worker: tests that only read a run use
+    :meth:`path`; tests that change it (resume it, evaluate into it, plant files) take a
+    :meth:`copy`."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        root.mkdir(parents=True, exist_ok=True)
+
+    def path(self, algo: str) -> Path:
+        run_dir = self.root / algo
+        with FileLock(str(self.root / f"{algo}.lock")):  # one worker trains it, the other waits
+            if not (self.root / f"{algo}.stdout").exists():
+                shutil.rmtree(run_dir, ignore_errors=True)
+                args = [*tiny_overrides(algo), "train.plots=true", f"hydra.run.dir={run_dir}"]
+                result = run_cli("uavbls.train", args, cwd=REPO)
+                assert result.returncode == 0, result.stderr[-3000:]
+                (self.root / f"{algo}.stdout").write_text(result.stdout)
+        return run_dir
+
+    def stdout(self, algo: str) -> str:
+        """What the CLI printed when it trained the run."""
+        self.path(algo)
+        return (self.root / f"{algo}.stdout").read_text()
+
+    def copy(self, algo: str, destination: Path) -> Path:
+        shutil.copytree(self.path(algo), destination)
+        return destination
+
+
+@pytest.fixture(scope="session")
+def tiny_runs(request, tmp_path_factory) -> TinyRuns:
+    # xdist workers each have their own base folder under one per-session parent: share that
+    base = tmp_path_factory.getbasetemp()
+    worker = hasattr(request.config, "workerinput")
+    return TinyRuns((base.parent if worker else base) / "tiny_runs")

@@ -176,7 +176,9 @@ def test_compiled_update_matches_eager(compose_config, algo):
     for agent in agents:
         torch.manual_seed(1)
         if agent.uses_replay:
-            for _ in range(2):  # TD3 steps its actor every second update
+            # TD3 steps its actor every second update; a second update of the others recompiles
+            # (tensordict's memo guard) for ≈ 25 s and tests nothing more
+            for _ in range(2 if algo == "td3" else 1):
                 agent.update(batch.clone())
                 agent.after_update()
         else:

@@ -109,14 +109,8 @@ def test_replay_files_carrying_code_are_refused(tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_refuses_a_pickle_planted_in_the_replay_checkpoint(tmp_path):
-    run_dir = tmp_path / "run"
-    assert (
-        run_cli(
-            "uavbls.train", [*tiny_overrides("sac_pp"), "train.total_frames=128", f"hydra.run.dir={run_dir}"], cwd=REPO
-        ).returncode
-        == 0
-    )
+def test_resume_refuses_a_pickle_planted_in_the_replay_checkpoint(tiny_runs, tmp_path):
+    run_dir = tiny_runs.copy("sac_pp", tmp_path / "run")
     replay = load_checkpoint(manifest_path(run_dir / "checkpoints", "latest"))["folder"] / "replay"
     # What TensorDict's memmap format would unpickle: a pickle file and a meta.json pointing at it.
     (replay / "storage").mkdir()
@@ -202,10 +196,10 @@ def test_a_crash_at_any_step_of_a_save_leaves_a_consistent_pair(tmp_path, monkey
 
 # ---------------------------------------------------------------------------- 3. and 8. run folders
 @pytest.mark.slow
-def test_a_folder_holding_a_run_is_refused_unless_overwritten(tmp_path):
-    run_dir = tmp_path / "run"
+def test_a_folder_holding_a_run_is_refused_unless_overwritten(tiny_runs, tmp_path):
+    run_dir = tiny_runs.copy("sac", tmp_path / "run")  # trained with seed 0
     args = [*tiny_overrides("sac"), "train.total_frames=128", f"hydra.run.dir={run_dir}"]
-    assert run_cli("uavbls.train", [*args, "seed=0"], cwd=REPO).returncode == 0
+    assert OmegaConf.load(run_dir / "config.yaml").seed == 0
     again = run_cli("uavbls.train", [*args, "seed=1"], cwd=REPO)
     assert again.returncode == 2 and "already holds a run" in again.stderr and f"resume={run_dir}" in again.stderr
     assert OmegaConf.load(run_dir / "config.yaml").seed == 0, "the refused run touched the folder"
@@ -291,10 +285,8 @@ def test_a_replay_deleted_by_hand_is_repaired_but_a_damaged_state_is_not(tmp_pat
         drop_replay(tmp_path)
 
 
-def test_resume_of_a_run_whose_replay_was_dropped_is_one_clear_error(tmp_path):
-    run_dir = tmp_path / "run"
-    overrides = [*tiny_overrides("sac"), "train.total_frames=128", f"hydra.run.dir={run_dir}"]
-    assert run_cli("uavbls.train", overrides, cwd=REPO).returncode == 0
+def test_resume_of_a_run_whose_replay_was_dropped_is_one_clear_error(tiny_runs, tmp_path):
+    run_dir = tiny_runs.copy("sac", tmp_path / "run")
     drop_replay(run_dir / "checkpoints")
     result = run_cli(
         "uavbls.train", [f"resume={run_dir}", f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"], cwd=REPO
@@ -316,13 +308,12 @@ def test_resume_drops_a_partial_last_metrics_line(tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_with_another_algorithms_checkpoint_and_a_partial_log_line(tmp_path):
-    sac, td3 = tmp_path / "sac", tmp_path / "td3"
-    for run_dir, algo in ((sac, "sac"), (td3, "td3")):
-        result = run_cli(
-            "uavbls.train", [*tiny_overrides(algo), "train.total_frames=100", f"hydra.run.dir={run_dir}"], cwd=REPO
-        )
-        assert result.returncode == 0, result.stderr[-2000:]
+def test_resume_with_another_algorithms_checkpoint_and_a_partial_log_line(tiny_runs, tmp_path):
+    sac, td3 = tiny_runs.path("sac"), tmp_path / "td3"
+    result = run_cli(
+        "uavbls.train", [*tiny_overrides("td3"), "train.total_frames=100", f"hydra.run.dir={td3}"], cwd=REPO
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
     assert (
         "train.total_frames=100 is not a multiple of algo.frames_per_batch=32: training collects 128 frames"
         in result.stderr

@@ -4,10 +4,10 @@ evaluation reloads it; the parallel regime learns."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
-from conftest import REPO, run_cli, tiny_overrides
+import torch
+from conftest import REPO, run_cli
 
 from uavbls.algos import ALGORITHMS
 from uavbls.loggers import read_metrics
@@ -15,16 +15,9 @@ from uavbls.loggers import read_metrics
 pytestmark = pytest.mark.slow
 
 
-def train(tmp_path: Path, algo: str, *extra: str, name: str = "run"):
-    run_dir = tmp_path / name
-    result = run_cli("uavbls.train", [*tiny_overrides(algo), *extra, f"hydra.run.dir={run_dir}"], cwd=REPO)
-    assert result.returncode == 0, result.stderr[-3000:]
-    return run_dir, result
-
-
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))
-def test_every_algorithm_trains_through_the_cli_and_writes_its_run_folder(tmp_path, algo):
-    run_dir, result = train(tmp_path, algo, "train.plots=true")
+def test_every_algorithm_trains_through_the_cli_and_writes_its_run_folder(tiny_runs, algo):
+    run_dir = tiny_runs.path(algo)  # trained by python -m uavbls.train (conftest.TinyRuns)
     for relative in (
         "config.yaml",
         "metrics.jsonl",
@@ -44,20 +37,22 @@ def test_every_algorithm_trains_through_the_cli_and_writes_its_run_folder(tmp_pa
     assert summary["algo"] == algo and summary["frames"] >= 256
     for key in ("eval/data_bits", "eval/energy_J", "eval/fairness", "eval/episode_reward"):
         assert key in summary["metrics"]
-    assert str(run_dir) in result.stdout, "the run folder is not printed"
+    assert str(run_dir) in tiny_runs.stdout(algo), "the run folder is not printed"
 
 
 @pytest.mark.parametrize("algo", ["sac_pp", "ppo"])
-def test_evaluate_reloads_a_run_on_held_out_seeds(tmp_path, algo):
-    run_dir, _ = train(tmp_path, algo)
+def test_evaluate_reloads_a_run_on_held_out_seeds(tiny_runs, tmp_path, algo):
+    from uavbls.config import EvaluateConfig
+    from uavbls.evaluate import evaluate_run
+
+    run_dir = tiny_runs.copy(algo, tmp_path / "run")
     result = run_cli("uavbls.evaluate", [f"run_dir={run_dir}", "episodes=3", "seed=5"], cwd=REPO)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "evaluation" / "eval_summary.json").read_text())
     assert summary["eval_seed"] == 5 and len(summary["per_episode"]["data_bits"]) == 3
-    again = run_cli("uavbls.evaluate", [f"run_dir={run_dir}", "episodes=3", "seed=5"], cwd=REPO)
-    assert json.loads((run_dir / "evaluation" / "eval_summary.json").read_text())["metrics"] == summary["metrics"], (
-        again.stderr
-    )
+    with torch.no_grad():  # again, in this process: the same numbers
+        again = evaluate_run(EvaluateConfig(run_dir=str(run_dir), episodes=3, seed=5))
+    assert again["metrics"] == summary["metrics"]
 
 
 def test_bad_config_stops_before_training_with_a_short_message(tmp_path):
@@ -109,8 +104,6 @@ PARALLEL_SMALL = {
 def test_the_parallel_regime_learns_beyond_random_and_hovering(tmp_path, algo):
     """A real learning check, seeded, against a random and a hovering policy on the same
     held-out episodes."""
-    import torch
-
     from uavbls.baselines import make_baseline
     from uavbls.builders import load_run_config
     from uavbls.config import to_config

@@ -7,6 +7,7 @@ import json
 import pytest
 import torch
 from conftest import REPO, run_cli, tiny_overrides
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from uavbls.algos import ALGORITHMS
@@ -129,7 +130,7 @@ def train_tiny(tmp_path, name: str, *extra: str):
 
 
 @pytest.mark.slow
-def test_a_token_policy_evaluates_at_another_number_of_sensors_and_a_flat_one_is_refused(tmp_path):
+def test_a_token_policy_evaluates_at_another_number_of_sensors_and_a_flat_one_is_refused(tiny_runs, tmp_path):
     tokens = train_tiny(tmp_path, "tokens", *TOKENS)
     result = run_cli(
         "uavbls.evaluate",
@@ -143,7 +144,8 @@ def test_a_token_policy_evaluates_at_another_number_of_sensors_and_a_flat_one_is
     assert len(summary["trajectory"]["sensor_position_m"]) == 7  # it ran on 7 sensors
     assert set(summary["reference_policies"]) == {"random", "greedy_full", "tour"}
 
-    flat = train_tiny(tmp_path, "flat", "model.actor=mlp")
+    flat = tiny_runs.copy("sac", tmp_path / "flat")  # its actor resolves to mlp
+    assert OmegaConf.load(flat / "config.yaml").model.actor == "mlp"
     refused = run_cli("uavbls.evaluate", [f"run_dir={flat}", "episodes=2", "env.n_sensors=7"], cwd=REPO)
     assert refused.returncode == 2
     message = refused.stderr.strip().splitlines()[-1]
@@ -178,7 +180,8 @@ def test_evaluation_layouts_are_never_training_layouts_and_repeat_for_one_seed(c
 @pytest.mark.slow
 def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_path):
     out, store = tmp_path / "transfer.json", tmp_path / "store"
-    args = ["--quick", "--jobs", "2", "--work-dir", str(tmp_path / "work"), "--store", str(store), "--out", str(out)]
+    # one lane: joblib runs the jobs in the dispatching process (test_launch covers its lanes)
+    args = ["--quick", "--jobs", "1", "--work-dir", str(tmp_path / "work"), "--store", str(store), "--out", str(out)]
     result = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     results = json.loads(out.read_text())

@@ -106,7 +106,7 @@ def test_zero_parallel_jobs_fail_at_composition():
 @pytest.mark.slow
 def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_path):
     out = tmp_path / "fig2"
-    args = ["profile=tiny", f"out_dir={out}"]
+    args = ["profile=tiny", f"out_dir={out}", "jobs=1"]  # joblib in the dispatcher's process (lanes: test_launch)
     first = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=300)
     assert first.returncode == 0, first.stderr[-3000:]
     for name in OUTPUTS:

@@ -78,24 +78,18 @@ def test_a_killed_run_resumes_to_the_result_of_an_uninterrupted_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_same_config_and_seed_give_identical_metrics(tmp_path):
-    args = [*tiny_overrides("sac"), "train.total_frames=320"]
-    for name in ("a", "b"):
-        assert run_cli("uavbls.train", [*args, f"hydra.run.dir={tmp_path / name}"], cwd=REPO).returncode == 0
-    assert comparable(tmp_path / "a") == comparable(tmp_path / "b")
+def test_same_config_and_seed_give_identical_metrics(tiny_runs, tmp_path):
+    # the shared tiny run's own command, run again in another process
+    args = [*tiny_overrides("sac"), "train.plots=true", f"hydra.run.dir={tmp_path / 'again'}"]
+    assert run_cli("uavbls.train", args, cwd=REPO).returncode == 0
+    assert comparable(tiny_runs.path("sac")) == comparable(tmp_path / "again")
 
 
 @pytest.mark.slow
-def test_evaluate_refuses_a_checkpoint_of_another_environment(tmp_path):
-    small, large = tmp_path / "small", tmp_path / "large"
-    for run_dir, sensors in ((small, 4), (large, 5)):
-        args = [
-            *tiny_overrides("sac"),
-            f"env.n_sensors={sensors}",
-            "train.total_frames=128",
-            f"hydra.run.dir={run_dir}",
-        ]
-        assert run_cli("uavbls.train", args, cwd=REPO).returncode == 0
+def test_evaluate_refuses_a_checkpoint_of_another_environment(tiny_runs, tmp_path):
+    small, large = tiny_runs.path("sac"), tmp_path / "large"  # 4 sensors, 5 sensors
+    args = [*tiny_overrides("sac"), "env.n_sensors=5", "train.total_frames=128", f"hydra.run.dir={large}"]
+    assert run_cli("uavbls.train", args, cwd=REPO).returncode == 0
     result = run_cli(
         "uavbls.evaluate", [f"run_dir={small}", f"checkpoint={large / 'checkpoints' / 'latest.json'}"], cwd=REPO
     )
@@ -142,9 +136,8 @@ def test_an_unreachable_wandb_server_does_not_stop_training(tmp_path):
 
 
 @pytest.mark.slow
-def test_resuming_a_finished_run_only_evaluates(tmp_path):
-    run_dir = tmp_path / "done"
-    assert run_cli("uavbls.train", [*tiny_overrides("sac"), f"hydra.run.dir={run_dir}"], cwd=REPO).returncode == 0
+def test_resuming_a_finished_run_only_evaluates(tiny_runs, tmp_path):
+    run_dir = tiny_runs.copy("sac", tmp_path / "done")
     frames = json.loads((run_dir / "eval_summary.json").read_text())["frames"]
     (run_dir / "eval_summary.json").unlink()  # died before the final evaluation was written
     result = run_cli(

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, run_cli, tiny_overrides
+from conftest import REPO, run_cli
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
@@ -160,13 +160,9 @@ def test_a_runs_folder_without_a_finished_run_is_refused_clearly(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_cli_on_a_tiny_trained_run_matches_uavbls_evaluate(tmp_path):
+def test_the_cli_on_a_tiny_trained_run_matches_uavbls_evaluate(tiny_runs, tmp_path):
     runs = tmp_path / "runs"
-    run_dir = runs / "sac_s0-0123abcd"
-    trained = run_cli(
-        "uavbls.train", [*tiny_overrides("sac"), "train.total_frames=128", f"hydra.run.dir={run_dir}"], cwd=REPO
-    )
-    assert trained.returncode == 0, trained.stderr[-2000:]
+    run_dir = tiny_runs.copy("sac", runs / "sac_s0-0123abcd")
     (runs / "ppo_s0-89abcdef").mkdir()  # unfinished: skipped
     out = tmp_path / "shortfall.json"
     small_planner = ["horizon=3", "samples=4", "iterations=1", "elites=2"]

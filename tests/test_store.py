@@ -115,7 +115,7 @@ def test_study_runs_dispatched_by_submitit_local_executor_write_records_and_are_
         assert latest["manifest"]["replay_transitions"] is None and not (latest["folder"] / "replay").exists()
     # Dispatched again, both are reused; a moved golden fingerprint retires them.
     stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "store").glob("*.json")}
-    dispatch(plan_path, list(runs), launcher="joblib", jobs=2)
+    dispatch(plan_path, list(runs), launcher="joblib", jobs=1)
     assert stamps == {p: p.stat().st_mtime_ns for p in stamps}
     assert (tmp_path / "work" / "logs" / "dispatch.log").read_text().count("reusing its record") == 2
     plan["golden"]["sac"] = "moved"

@@ -21,6 +21,7 @@ from omegaconf import OmegaConf
 
 sys.path.insert(0, str(REPO))
 from experiments.sweep_pareto import NO_SUMMARY, NOT_STARTED, non_dominated, report
+from experiments.sweep_pareto import main as sweep_pareto
 from uavbls.config import Config
 
 HAS_OPTUNA = importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is not None
@@ -213,20 +214,21 @@ def test_partial_sweep_reports_missing_jobs_and_aggregates_the_rest(tmp_path, ca
 # ---- real multiruns through the CLI
 
 
-def check_sweep(sweep_dir: Path, n_jobs: int) -> list[Path]:
+def check_sweep(sweep_dir: Path, n_jobs: int, capsys) -> list[Path]:
     job_dirs = sorted(p.parent for p in sweep_dir.glob("*/eval_summary.json"))
     assert len(job_dirs) == n_jobs, sorted(p.name for p in sweep_dir.iterdir())
     alphas = sorted(OmegaConf.load(d / "config.yaml").env.reward.alpha for d in job_dirs)
     assert alphas == [0.5, 2.0]
     assert (sweep_dir / "multirun.yaml").is_file()
-    result = run_cli("experiments.sweep_pareto", [str(sweep_dir), "--n-boot", "200"], cwd=REPO, timeout=120)
-    assert result.returncode == 0, result.stderr[-3000:]
+    capsys.readouterr()
+    assert sweep_pareto([str(sweep_dir), "--n-boot", "200"]) == 0  # its CLI, in this process
+    printed = capsys.readouterr().out
     assert (sweep_dir / "pareto.png").stat().st_size > 0
     with (sweep_dir / "pareto.csv").open() as file:
         rows = list(csv.DictReader(file))
     assert sorted(float(r["env.reward.alpha"]) for r in rows) == [0.5, 2.0] and all(r["n_seeds"] == "1" for r in rows)
     assert not np.all([r["dominated"] == "True" for r in rows])  # some setting is always on the front
-    assert f"{n_jobs}/{n_jobs} jobs finished; 0 missing" in result.stdout
+    assert f"{n_jobs}/{n_jobs} jobs finished; 0 missing" in printed
     return job_dirs
 
 
@@ -245,8 +247,8 @@ def joblib_sweep(tmp_path_factory) -> Path:
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("joblib_sweep")  # one worker runs the module-scoped sweep once for both
-def test_reward_weights_sweep_with_joblib(joblib_sweep):
-    for job_dir in check_sweep(joblib_sweep, 2):
+def test_reward_weights_sweep_with_joblib(joblib_sweep, capsys):
+    for job_dir in check_sweep(joblib_sweep, 2, capsys):
         config = OmegaConf.load(job_dir / "config.yaml")
         assert config.logger.group == "reward_weights" and config.threads == 1  # one wandb group, one thread
         assert config.run_name == f"a{config.env.reward.alpha}_b1.0_g1.0_s0" and job_dir.name.endswith(config.run_name)
@@ -254,24 +256,22 @@ def test_reward_weights_sweep_with_joblib(joblib_sweep):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("joblib_sweep")
-def test_partial_real_sweep_still_aggregates(joblib_sweep, tmp_path):
+def test_partial_real_sweep_still_aggregates(joblib_sweep, tmp_path, capsys):
     sweep_dir = tmp_path / "partial"
     shutil.copytree(joblib_sweep, sweep_dir, ignore=shutil.ignore_patterns("checkpoints", "pareto*"))
     failed = sorted(sweep_dir.glob("*/eval_summary.json"))[0]
     failed.unlink()
-    result = run_cli("experiments.sweep_pareto", [str(sweep_dir), "--n-boot", "200"], cwd=REPO, timeout=120)
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert (
-        f"missing: {failed.parent.name}: {NO_SUMMARY}" in result.stdout
-        and "1/2 jobs finished; 1 missing" in result.stdout
-    )
+    capsys.readouterr()
+    assert sweep_pareto([str(sweep_dir), "--n-boot", "200"]) == 0
+    printed = capsys.readouterr().out
+    assert f"missing: {failed.parent.name}: {NO_SUMMARY}" in printed and "1/2 jobs finished; 1 missing" in printed
     with (sweep_dir / "pareto.csv").open() as file:
         [row] = list(csv.DictReader(file))
     assert row["dominated"] == "False"
 
 
 @pytest.mark.slow
-def test_plain_multirun_with_submitit_local(tmp_path):
+def test_plain_multirun_with_submitit_local(tmp_path, capsys):
     sweep_dir = run_sweep(
         tmp_path / "sweep",
         "-m",
@@ -280,7 +280,7 @@ def test_plain_multirun_with_submitit_local(tmp_path):
         "hydra.launcher.timeout_min=5",
     )
     assert len(list((sweep_dir / ".submitit").glob("*/*_result.pkl"))) == 2  # each job was a submitit subprocess
-    check_sweep(sweep_dir, 2)
+    check_sweep(sweep_dir, 2, capsys)
 
 
 @pytest.mark.slow
