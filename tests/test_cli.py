@@ -76,15 +76,17 @@ SMALL_SCENARIO = [
     "env.area.size_x_m=250",
     "env.area.size_y_m=250",
 ]
-# The parallel regime (the default), scaled to the small scenario: ≈ 20 s for PPO, ≈ 40 s for SAC-PP.
+# The parallel regime (the default), scaled to the small scenario, for as long as each needs to be
+# well clear of both references: twice these budgets added at most 2 reward to the final
+# evaluation (PPO +12.1 at 64 000 frames, SAC-PP +16.6 at 25 600, random -25.0 ± 11.7).
 PARALLEL_SMALL = {
     "ppo": [
         "train.n_envs=128",
         "algo.frames_per_batch=6400",
         "algo.minibatch_size=1600",
         "algo.epochs=4",
-        "train.total_frames=192000",
-        "train.eval_every_frames=64000",
+        "train.total_frames=96000",
+        "train.eval_every_frames=32000",
     ],
     "sac_pp": [
         "train.n_envs=64",
@@ -92,7 +94,7 @@ PARALLEL_SMALL = {
         "algo.batch_size=512",
         "algo.utd_ratio=0.015625",
         "algo.init_random_frames=2560",
-        "train.total_frames=51200",
+        "train.total_frames=25600",
         "train.eval_every_frames=12800",
         "model.actor_hidden=[64,64]",
         "model.critic_hidden=[64,64]",
