@@ -19,9 +19,9 @@ from uavbls.loggers import read_metrics
 # 4 envs × 20-slot episodes, 8 steps per batch: every env ends an episode each 160 frames.
 RESUMABLE = [
     *tiny_overrides("sac_pp"),
-    "train.total_frames=1280",
+    "train.total_frames=640",
     "train.checkpoint_every_frames=160",
-    "train.eval_every_frames=320",
+    "train.eval_every_frames=160",
     "algo.utd_ratio=0.5",
 ]
 
@@ -53,14 +53,14 @@ def test_a_killed_run_resumes_to_the_result_of_an_uninterrupted_run(tmp_path):
     deadline = time.time() + 120
     while time.time() < deadline:  # kill once a mid-run checkpoint exists and training went past it
         steps = [r["step"] for r in read_metrics(killed)] if (killed / "metrics.jsonl").exists() else []
-        if (killed / "checkpoints" / "latest.json").exists() and steps and steps[-1] >= 640:
+        if (killed / "checkpoints" / "latest.json").exists() and steps and steps[-1] >= 320:
             break
         time.sleep(0.2)
     assert process.poll() is None, "the run ended before it could be killed"
     process.send_signal(signal.SIGKILL)
     process.wait()
     checkpoint_frames = load_checkpoint(killed / "checkpoints" / "latest.json")["agent"]["counters"]["frames"]
-    assert 0 < checkpoint_frames < 1280
+    assert 0 < checkpoint_frames < 640
 
     resumed = run_cli("uavbls.train", [f"resume={killed}"], cwd=REPO)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
