@@ -71,7 +71,7 @@ def parse_args() -> argparse.Namespace:
         args.env_batch_sizes, args.env_steps = [64], 5
         args.algos, args.batch_sizes, args.variants = ["sac"], [64], ["eager"]
         args.updates, args.rounds = 3, 2
-        args.train_n_envs, args.train_frames = [8], 512
+        args.train_n_envs, args.train_frames = [8], 64
     if args.device == "cuda" and not torch.cuda.is_available():
         parser.exit(
             2,

@@ -114,7 +114,7 @@ def test_bench_gpu_runs_its_sections_on_the_cpu(tmp_path):
     (update_row,) = record["update"]
     assert update_row["variant"] == "eager" and update_row["ms_per_update"] > 0
     (train_row,) = record["training"]
-    assert "error" not in train_row and train_row["frames"] >= 512 and train_row["updates"] > 0
+    assert "error" not in train_row and train_row["frames"] >= 64 and train_row["updates"] > 0
 
 
 def test_bench_gpu_without_cuda_says_so_instead_of_failing_inside(tmp_path):
