@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 
 import pytest
 
-from uavbls.launch import launch, write_call_plan
+from uavbls.launch import launch, output_to, write_call_plan
 
 
 def json_tool_jobs(tmp_path, documents: dict[str, str]) -> dict[str, dict]:
@@ -71,3 +72,19 @@ def test_paths_with_override_syntax_reach_the_job_literally(tmp_path):
     plan = write_call_plan(folder / "plan.json", folder / "work", json_tool_jobs(folder, {"a": '{"k": 1}'}))
     launch(plan, ["a"], launcher="basic")
     assert json.loads((folder / "a.out").read_text()) == {"k": 1}
+
+
+def test_output_to_sends_both_streams_and_a_failure_to_the_log_then_restores_them(tmp_path, capfd):
+    log = tmp_path / "logs" / "job.log"
+    with output_to(log, "$ heading"):
+        print("from print")
+        os.write(2, b"from fd 2\n")  # what a C extension writes
+    with pytest.raises(ValueError, match="inside"), output_to(log, "$ second"):
+        print("before the failure", file=sys.stderr)
+        raise ValueError("inside")
+    print("after")
+    text = log.read_text()
+    assert text.startswith("$ heading\nfrom print\nfrom fd 2\n$ second\nbefore the failure\n")
+    assert "Traceback" in text and "ValueError: inside" in text  # the failure, with its traceback
+    out, err = capfd.readouterr()
+    assert out == "after\n" and err == "", "the streams were not restored"

@@ -87,7 +87,7 @@ def test_same_config_and_seed_give_identical_metrics(tiny_runs, tmp_path):
 
 @pytest.mark.slow
 def test_evaluate_refuses_a_checkpoint_of_another_environment(tiny_runs, tmp_path):
-    small, large = tiny_runs.path("sac"), tmp_path / "large"  # 4 sensors, 5 sensors
+    small, large = tiny_runs.copy("sac", tmp_path / "small"), tmp_path / "large"  # 4 sensors, 5 sensors
     args = [*tiny_overrides("sac"), "env.n_sensors=5", "train.total_frames=128", f"hydra.run.dir={large}"]
     assert run_cli("uavbls.train", args, cwd=REPO).returncode == 0
     result = run_cli(

@@ -128,3 +128,18 @@ def test_study_runs_dispatched_by_submitit_local_executor_write_records_and_are_
 def test_the_golden_file_names_itself_in_the_store():
     assert GOLDEN_FILE == REPO / "experiments" / "results" / "store" / "golden.json"
     assert json.loads(GOLDEN_FILE.read_text())["learners"]
+
+
+def test_a_study_job_that_cannot_train_says_why_in_one_line_and_in_its_log(tmp_path):
+    from uavbls.study import train_run
+
+    log = tmp_path / "logs" / "bad_train.log"
+    overrides = ["algo=sac", *TINY, "env.uav.tx_power_min_W=20"]  # above tx_power_max_W
+    with pytest.raises(RuntimeError) as raised:
+        train_run(overrides, tmp_path / "runs" / "bad", threads=1, log_path=log)
+    message = str(raised.value)
+    assert message.startswith("Invalid configuration: ") and "env.uav.tx_power_min_W" in message
+    assert message.endswith(f"(log: {log})") and "\n" not in message
+    text = log.read_text()
+    assert text.startswith("$ python -m uavbls.train algo=sac") and "Invalid configuration: " in text
+    assert not (tmp_path / "runs" / "bad" / "metrics.jsonl").exists()

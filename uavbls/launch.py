@@ -55,23 +55,26 @@ def quoted(path: Path) -> str:
 
 @contextlib.contextmanager
 def output_to(log_path: Path, heading: str) -> Iterator[None]:
-    """Send this process's stdout and stderr (file descriptors 1 and 2, so C extensions' and
-    loggers' output too) to ``log_path`` for the block, after a ``heading`` line; an exception
-    leaving the block is written there with its traceback as well."""
+    """Send this process's output to ``log_path`` for the block, after a ``heading`` line: file
+    descriptors 1 and 2 (C extensions, and loggers holding the original streams) and Python's
+    ``sys.stdout``/``sys.stderr`` (which a host such as pytest may have pointed elsewhere). An
+    exception leaving the block is written there with its traceback too."""
     log_path.parent.mkdir(parents=True, exist_ok=True)
     sys.stdout.flush(), sys.stderr.flush()
     saved = os.dup(1), os.dup(2)
-    with open(log_path, "a") as out:
+    with open(log_path, "a", buffering=1) as out:
         out.write(f"{heading}\n")
         out.flush()
         os.dup2(out.fileno(), 1), os.dup2(out.fileno(), 2)
         try:
-            yield
-        except BaseException:
-            traceback.print_exc()
-            raise
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+                try:
+                    yield
+                except BaseException:
+                    traceback.print_exc()
+                    raise
         finally:
-            sys.stdout.flush(), sys.stderr.flush()
+            out.flush()
             os.dup2(saved[0], 1), os.dup2(saved[1], 2)
             os.close(saved[0]), os.close(saved[1])
 

@@ -20,10 +20,14 @@ imports again. Nothing a record holds depends on wall time or load, except the s
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import logging
 import shutil
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -125,6 +129,27 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     return {"run": name, "action": "trained", "record": str(record_path)}
 
 
+@contextlib.contextmanager
+def fresh_job_state() -> Iterator[None]:
+    """What a fresh process would start a step with, and nothing of it left for the next: the
+    previous run's memory returned (its replay buffer sits in a reference cycle; a lane's next
+    run checks free memory before it builds its own) and torch.compile's caches cleared (its
+    recompile limit counts per process, and past it code silently runs eager)."""
+    import torch
+
+    def release() -> None:
+        gc.collect()
+        torch._dynamo.reset()
+        if torch.cuda.is_available():
+            torch.cuda.empty_cache()
+
+    release()
+    try:
+        yield
+    finally:
+        release()
+
+
 def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Path) -> None:
     """``python -m uavbls.train <overrides> hydra.run.dir=<run_dir>``, in this process (a job pays
     no second interpreter's imports), or its ``resume=<run_dir>`` when the folder holds a checkpoint;
@@ -139,15 +164,17 @@ def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Pa
     torch.set_num_threads(threads)  # the run's own threads= override, if it has one, applies over this
     resume = has_checkpoint(run_dir / "checkpoints")  # resumed runs continue bit for bit (docs/reliability.md)
     command = f"resume={run_dir}" if resume else " ".join([*overrides, f"hydra.run.dir={run_dir}"])
-    try:
-        with output_to(log_path, f"$ python -m uavbls.train {command}"):
+    with fresh_job_state(), output_to(log_path, f"$ python -m uavbls.train {command}"):
+        try:
             if resume:
                 run(load_run_config(run_dir), run_dir, resume=True)
             else:
                 shutil.rmtree(run_dir, ignore_errors=True)
                 run(compose_train_config(overrides), run_dir, overrides=list(overrides))
-    except (ConfigError, CheckpointError, NonFiniteError, Interrupted) as error:
-        raise RuntimeError(f"{error_message(error, run_dir)[0]} (log: {log_path})") from None
+        except (ConfigError, CheckpointError, NonFiniteError, Interrupted) as error:
+            message = error_message(error, run_dir)[0]
+            print(message, file=sys.stderr)  # the CLI's one line, in the run's log
+            raise RuntimeError(f"{message} (log: {log_path})") from None
 
 
 def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, log_path: Path) -> None:
@@ -155,8 +182,10 @@ def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, 
     writes ``<run_dir>/evaluation/eval_summary.json``, its output to ``log_path``."""
     import torch
 
+    from uavbls.checkpoint import CheckpointError
     from uavbls.config import EvaluateConfig
     from uavbls.evaluate import evaluate_run
+    from uavbls.validation import ConfigError
 
     args = EvaluateConfig(
         run_dir=str(run_dir),
@@ -168,8 +197,12 @@ def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, 
     shutil.rmtree(run_dir / "evaluation", ignore_errors=True)
     torch.set_num_threads(threads)
     command = f"run_dir={run_dir} episodes={args.episodes} seed={args.seed} checkpoint={args.checkpoint} device=cpu"
-    with output_to(log_path, f"$ python -m uavbls.evaluate {command}"), torch.no_grad():
-        evaluate_run(args)
+    with fresh_job_state(), output_to(log_path, f"$ python -m uavbls.evaluate {command}"), torch.no_grad():
+        try:
+            evaluate_run(args)
+        except (ConfigError, CheckpointError) as error:
+            print(f"Cannot evaluate: {error}", file=sys.stderr)
+            raise RuntimeError(f"Cannot evaluate {run_dir}: {error} (log: {log_path})") from None
 
 
 def dispatch(plan_path: Path, names: list[str], **launch: Any) -> None:

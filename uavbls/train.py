@@ -353,7 +353,7 @@ class Training:
             self.checkpoint("diagnostic_nonfinite", None)  # latest keeps the last good state
             self.close()
             raise
-        except Interrupted:
+        except BaseException:  # Interrupted, a second signal, a bug: the logger's run ends here too
             self.close()
             raise
         finally:
