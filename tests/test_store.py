@@ -143,3 +143,74 @@ def test_a_study_job_that_cannot_train_says_why_in_one_line_and_in_its_log(tmp_p
     text = log.read_text()
     assert text.startswith("$ python -m uavbls.train algo=sac") and "Invalid configuration: " in text
     assert not (tmp_path / "runs" / "bad" / "metrics.jsonl").exists()
+
+
+@pytest.mark.slow
+def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_run(tmp_path):
+    """The long studies' path: a job's run is stopped mid-training (SIGINT, as Ctrl-C or SLURM's
+    SIGTERM), the next dispatch resumes its folder in the job's process, and the record equals
+    that of the same run trained unbroken."""
+    import os
+    import signal
+    import time
+
+    from uavbls.loggers import read_metrics
+
+    overrides = ["algo=sac", *TINY, *TINY_ALGO["default"], "regime=per_frame", "threads=1", "device=cpu"]
+    overrides = [*overrides, "train.total_frames=640", "seed=0"]  # checkpoints every 128 frames
+    runs = {name: {"variant": "sac", "seed": 0, "overrides": overrides} for name in ("stopped", "unbroken")}
+    plan = {
+        "study": "resume-test",
+        "store": str(tmp_path / "store"),
+        "work_dir": str(tmp_path / "work"),
+        "threads": 1,
+        "eval": {"episodes": 3, "seed": 5, "checkpoint": "latest"},
+        "golden": {"sac": "fingerprint-of-sac"},
+        "runs": runs,
+    }
+    plan_path = write_plan(tmp_path / "plan.json", plan)
+    job = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "uavbls.study",
+            f"plan={plan_path}",
+            "run=stopped",
+            "hydra.run.dir=" + str(tmp_path / "h"),
+        ],
+        cwd=REPO,
+        env={**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "disabled"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    run_dir = tmp_path / "work" / "runs" / f"stopped-{run_key(compose_train_config(overrides))}"
+    deadline = time.time() + 120
+    while time.time() < deadline:  # stop it once a mid-run checkpoint exists
+        steps = [r["step"] for r in read_metrics(run_dir)] if (run_dir / "metrics.jsonl").exists() else []
+        if (run_dir / "checkpoints" / "latest.json").exists() and steps and steps[-1] >= 128:
+            break
+        time.sleep(0.1)
+    assert job.poll() is None, "the job ended before it could be stopped"
+    job.send_signal(signal.SIGINT)
+    _, stderr = job.communicate(timeout=120)
+    assert job.returncode != 0 and "Training interrupted by SIGINT at frame" in stderr, stderr[-2000:]
+    assert not (tmp_path / "store" / "stopped.json").exists()
+    frames = load_checkpoint(manifest_path(run_dir / "checkpoints", "latest"))["agent"]["counters"]["frames"]
+    assert 0 < frames < 640
+
+    dispatch(plan_path, ["stopped", "unbroken"], launcher="basic")
+    records = read_study(tmp_path / "store")
+    log = (tmp_path / "work" / "logs" / f"stopped-{records['stopped']['key']}_train.log").read_text()
+    assert f"$ python -m uavbls.train resume={run_dir}" in log and f"at frame {frames}" in log
+
+    def numbers(record: dict) -> dict:
+        curve = {k: v for k, v in record["curve"].items() if k != "train_s"}
+        return {
+            "frames": record["frames"],
+            "updates": record["updates"],
+            "curve": curve,
+            "held_out": record["held_out"],
+        }
+
+    assert numbers(records["stopped"]) == numbers(records["unbroken"])

@@ -137,8 +137,9 @@ def prepare_run_dir(run_dir: Path, *, resume: bool, overwrite: bool) -> None:
 
 
 class StopSignals:
-    """Turn the first SIGINT or SIGTERM into a request that the loop honours after its batch
-    (checkpoint, close, exit 128 + signal); a second one interrupts at once."""
+    """Turn the first SIGINT or SIGTERM into a request that the loop honours at the end of the
+    envs' current episodes (checkpoint, close, exit 128 + signal); a second one interrupts at
+    once, leaving the previous checkpoint to resume from."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -151,8 +152,9 @@ class StopSignals:
             raise KeyboardInterrupt
         self.received = signum
         print(
-            f"\n{signal.Signals(signum).name} received: saving a checkpoint after this batch "
-            "(send it again to stop at once, without one)",
+            f"\n{signal.Signals(signum).name} received: saving a checkpoint when the envs' episodes end "
+            "(the batch that ends them), then stopping; send it again to stop at once, without one "
+            "(a resume then starts from the previous checkpoint)",
             file=sys.stderr,
             flush=True,
         )
@@ -419,14 +421,19 @@ class Training:
         """The resumable checkpoint every ``train.checkpoint_every_frames``, and on a stop signal
         (then :class:`Interrupted`)."""
         every, frames = self.config.train.checkpoint_every_frames, self.agent.frames
-        # Resumable checkpoints are taken where every env just ended its episode (the envs run
-        # in lockstep with a fixed horizon), so a resumed run restarts from fresh episodes
-        # exactly as the uninterrupted run does.
-        if frames >= self.next_checkpoint and bool(batch["next", "done"].squeeze(-1)[..., -1].all()):
+        # Resumable checkpoints are taken only where every env just ended its episode (the envs
+        # run in lockstep with a fixed horizon): a resumed run restarts from fresh episodes
+        # exactly as the uninterrupted run goes on, and so ends with its numbers, bit for bit.
+        # A stop signal waits for that boundary too (mid-episode, the envs' and the n-step and
+        # frame-stacking buffers' states would be lost, and the numbers would then depend on
+        # the moment the signal came).
+        if not bool(batch["next", "done"].squeeze(-1)[..., -1].all()):
+            return
+        stop = signals.received is not None and not finished
+        if frames >= self.next_checkpoint or stop:
             self.next_checkpoint = (frames // every + 1) * every
             self.checkpoint("latest", self.last_eval.get("eval/episode_reward"), with_replay=True)
-        if signals.received is not None and not finished:
-            self.checkpoint("latest", self.last_eval.get("eval/episode_reward"), with_replay=True)
+        if stop:
             raise Interrupted(signals.received, frames)
 
     def progress_bar(self) -> tqdm:
