@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -66,6 +67,19 @@ def run_cli(module: str, args: list[str], cwd: Path, timeout: float = 300) -> su
     return subprocess.run(
         [sys.executable, "-m", module, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
     )
+
+
+def wait_for_checkpoint_past(run_dir: Path, step: int, timeout_s: float = 120) -> None:
+    """Wait until a training run in ``run_dir`` holds a checkpoint and has logged past ``step``
+    (the moment tests stop or kill it mid-run)."""
+    from uavbls.loggers import read_metrics
+
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        steps = [r["step"] for r in read_metrics(run_dir)] if (run_dir / "metrics.jsonl").exists() else []
+        if (run_dir / "checkpoints" / "latest.json").exists() and steps and steps[-1] >= step:
+            return
+        time.sleep(0.1)
 
 
 class TinyRuns:

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, run_cli, tiny_overrides
+from conftest import REPO, run_cli, tiny_overrides, wait_for_checkpoint_past
 
 from uavbls.checkpoint import load_checkpoint
 from uavbls.loggers import read_metrics
@@ -50,12 +50,7 @@ def test_a_killed_run_resumes_to_the_result_of_an_uninterrupted_run(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    deadline = time.time() + 120
-    while time.time() < deadline:  # kill once a mid-run checkpoint exists and training went past it
-        steps = [r["step"] for r in read_metrics(killed)] if (killed / "metrics.jsonl").exists() else []
-        if (killed / "checkpoints" / "latest.json").exists() and steps and steps[-1] >= 320:
-            break
-        time.sleep(0.2)
+    wait_for_checkpoint_past(killed, 320)  # kill once a mid-run checkpoint exists and training went past it
     assert process.poll() is None, "the run ended before it could be killed"
     process.send_signal(signal.SIGKILL)
     process.wait()

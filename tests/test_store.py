@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import REPO, TINY, TINY_ALGO
+from conftest import REPO, TINY, TINY_ALGO, wait_for_checkpoint_past
 
 from uavbls.checkpoint import load_checkpoint, manifest_path
 from uavbls.compose import compose_train_config
@@ -152,9 +152,6 @@ def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_ru
     that of the same run trained unbroken."""
     import os
     import signal
-    import time
-
-    from uavbls.loggers import read_metrics
 
     overrides = ["algo=sac", *TINY, *TINY_ALGO["default"], "regime=per_frame", "threads=1", "device=cpu"]
     overrides = [*overrides, "train.total_frames=640", "seed=0"]  # checkpoints every 128 frames
@@ -185,12 +182,7 @@ def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_ru
         text=True,
     )
     run_dir = tmp_path / "work" / "runs" / f"stopped-{run_key(compose_train_config(overrides))}"
-    deadline = time.time() + 120
-    while time.time() < deadline:  # stop it once a mid-run checkpoint exists
-        steps = [r["step"] for r in read_metrics(run_dir)] if (run_dir / "metrics.jsonl").exists() else []
-        if (run_dir / "checkpoints" / "latest.json").exists() and steps and steps[-1] >= 128:
-            break
-        time.sleep(0.1)
+    wait_for_checkpoint_past(run_dir, 128)  # stop it once a mid-run checkpoint exists
     assert job.poll() is None, "the job ended before it could be stopped"
     job.send_signal(signal.SIGINT)
     _, stderr = job.communicate(timeout=120)

@@ -130,8 +130,9 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def fresh_job_state() -> Iterator[None]:
-    """What a fresh process would start a step with, and nothing of it left for the next: the
+def fresh_job_state(threads: int) -> Iterator[None]:
+    """What a fresh process would start a step with, and nothing of it left for the next:
+    ``threads`` torch threads (a run's own ``threads=`` override applies over it), the
     previous run's memory returned (its replay buffer sits in a reference cycle; a lane's next
     run checks free memory before it builds its own) and torch.compile's caches cleared (its
     recompile limit counts per process, and past it code silently runs eager)."""
@@ -144,6 +145,7 @@ def fresh_job_state() -> Iterator[None]:
             torch.cuda.empty_cache()
 
     release()
+    torch.set_num_threads(threads)
     try:
         yield
     finally:
@@ -154,17 +156,14 @@ def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Pa
     """``python -m uavbls.train <overrides> hydra.run.dir=<run_dir>``, in this process (a job pays
     no second interpreter's imports), or its ``resume=<run_dir>`` when the folder holds a checkpoint;
     the output goes to ``log_path``. An expected failure raises one line naming the run and log."""
-    import torch
-
     from uavbls.builders import load_run_config
     from uavbls.checkpoint import CheckpointError, has_checkpoint
     from uavbls.train import Interrupted, NonFiniteError, error_message, run
     from uavbls.validation import ConfigError
 
-    torch.set_num_threads(threads)  # the run's own threads= override, if it has one, applies over this
     resume = has_checkpoint(run_dir / "checkpoints")  # resumed runs continue bit for bit (docs/reliability.md)
     command = f"resume={run_dir}" if resume else " ".join([*overrides, f"hydra.run.dir={run_dir}"])
-    with fresh_job_state(), output_to(log_path, f"$ python -m uavbls.train {command}"):
+    with fresh_job_state(threads), output_to(log_path, f"$ python -m uavbls.train {command}"):
         try:
             if resume:
                 run(load_run_config(run_dir), run_dir, resume=True)
@@ -195,9 +194,8 @@ def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, 
         device="cpu",
     )
     shutil.rmtree(run_dir / "evaluation", ignore_errors=True)
-    torch.set_num_threads(threads)
     command = f"run_dir={run_dir} episodes={args.episodes} seed={args.seed} checkpoint={args.checkpoint} device=cpu"
-    with fresh_job_state(), output_to(log_path, f"$ python -m uavbls.evaluate {command}"), torch.no_grad():
+    with fresh_job_state(threads), output_to(log_path, f"$ python -m uavbls.evaluate {command}"), torch.no_grad():
         try:
             evaluate_run(args)
         except (ConfigError, CheckpointError) as error:
