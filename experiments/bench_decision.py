@@ -10,7 +10,9 @@ sensors on the rich state), with the study's 32 held-out episodes as one batch, 
   their values): its ``eval_policy`` in deterministic mode, as every evaluation calls it
   (TensorDict in and out, TorchRL's distribution module), and its bare network, observation
   tensor in, ``tanh`` of the mean out: what a deployed policy runs (checked to give the same
-  action);
+  action); learners whose networks are the same computation (the same modules, parameters of
+  the same shapes: SAC, SAC+PER and TQC's actors, or PPO and its SB3-schedule variant) are timed
+  once, so that their ratios do not differ by the machine's noise (``timed_as`` names the one timed);
 - the planner's decision at its defaults (``make_baseline("mpc", env)``): forking the batch
   into its samples and simulating them over its horizon, its iterations, on the same state.
 
@@ -104,13 +106,16 @@ def scenario(study: str, rounds: int, learners: list[str]) -> dict:
             planner(td.clone())
 
         runs = {"mpc": plan}
+        timed_as: dict[str, str] = {}  # learner -> the learner whose identical network was timed
         for name, (_, policy) in policies.items():
             network, observation = bare_network(policy), states[name]["observation"]
             expected = deterministic(policy, states[name].clone())["action"]
             if not torch.allclose(network(observation), expected, atol=1e-6):
                 raise RuntimeError(f"{name}: the bare network's action differs from eval_policy's")
-            runs[name] = lambda p=policy, s=states[name]: deterministic(p, s.clone())
-            runs[f"{name}/network"] = lambda n=network, o=observation: n(o)
+            timed_as[name] = next((n for n in timed_as if same_network(policies[n][1], policy)), name)
+            if timed_as[name] == name:
+                runs[name] = lambda p=policy, s=states[name]: deterministic(p, s.clone())
+                runs[f"{name}/network"] = lambda n=network, o=observation: n(o)
         times = interleaved_ms(runs, rounds, 1, warmup=1)
     planner_ms = statistics.median(times["mpc"])
     return {
@@ -123,16 +128,30 @@ def scenario(study: str, rounds: int, learners: list[str]) -> dict:
         },
         "learners": {
             name: {
-                "ms_per_decision": statistics.median(times[name]),
-                "network_ms_per_decision": statistics.median(times[f"{name}/network"]),
-                "planner_over_learner": planner_ms / statistics.median(times[name]),
-                "planner_over_network": planner_ms / statistics.median(times[f"{name}/network"]),
-                "rounds_ms": times[name],
-                "network_rounds_ms": times[f"{name}/network"],
+                "ms_per_decision": statistics.median(times[timed]),
+                "network_ms_per_decision": statistics.median(times[f"{timed}/network"]),
+                "planner_over_learner": planner_ms / statistics.median(times[timed]),
+                "planner_over_network": planner_ms / statistics.median(times[f"{timed}/network"]),
+                "rounds_ms": times[timed],
+                "network_rounds_ms": times[f"{timed}/network"],
+                **({"timed_as": timed} if timed != name else {}),
             }
-            for name in policies
+            for name, timed in timed_as.items()
         },
     }
+
+
+def same_network(a, b) -> bool:
+    """Whether two policies run the same computation: the same modules with parameters and buffers
+    of the same shapes. Their values do not change a forward pass's cost, so such learners (SAC,
+    SAC+PER and TQC's actors; PPO and its SB3-schedule variant) share one timing rather than
+    differ by the machine's noise."""
+
+    def shapes(policy) -> list[tuple[str, tuple[int, ...]]]:
+        named = [*policy.named_parameters(), *policy.named_buffers()]
+        return [(key, tuple(value.shape)) for key, value in named]
+
+    return repr(a) == repr(b) and shapes(a) == shapes(b)
 
 
 def deterministic(policy, td):

@@ -117,6 +117,7 @@ def test_bench_gpu_runs_its_sections_on_the_cpu(tmp_path):
     assert "error" not in train_row and train_row["frames"] >= 64 and train_row["updates"] > 0
 
 
+@pytest.mark.slow
 def test_bench_gpu_without_cuda_says_so_instead_of_failing_inside(tmp_path):
     import torch
 
@@ -128,6 +129,7 @@ def test_bench_gpu_without_cuda_says_so_instead_of_failing_inside(tmp_path):
     assert "Traceback" not in result.stderr and not (tmp_path / "gpu.json").exists()
 
 
+@pytest.mark.slow
 def test_bench_decision_times_the_planner_and_each_learner_on_one_state(tmp_path):
     from uavbls.planner import MpcConfig
 
@@ -135,7 +137,8 @@ def test_bench_decision_times_the_planner_and_each_learner_on_one_state(tmp_path
     # an entry of another study, written before entries named their own command: kept, not re-measured
     earlier = {"command": "an earlier command", "machine": {"cpu_count": 2}, "studies": {"other": {"episodes": 3}}}
     out.write_text(json.dumps(earlier))
-    args = ["--studies", "readme-default", "--learners", "sac_pp", "td3", "--rounds", "2", "--out", str(out)]
+    learners = ["sac_pp", "td3", "sac_pp_tour"]  # the last: SAC-PP's network, with another warm-up
+    args = ["--studies", "readme-default", "--learners", *learners, "--rounds", "2", "--out", str(out)]
     result = run_script("bench_decision.py", *args)
     assert result.returncode == 0, result.stderr[-2000:]
     studies = json.loads(out.read_text())["studies"]
@@ -145,7 +148,11 @@ def test_bench_decision_times_the_planner_and_each_learner_on_one_state(tmp_path
     mpc = MpcConfig()
     # the planner forks every episode into its samples over its horizon, once per iteration
     assert study["planner"]["slots_per_decision"] == study["episodes"] * mpc.samples * mpc.horizon * mpc.iterations
-    assert set(study["learners"]) == {"sac_pp", "td3"}  # a stochastic actor's bare network, and TD3's own
+    assert set(study["learners"]) == set(learners)  # a stochastic actor's bare network, and TD3's own
+    # the same network is timed once, and other networks are not taken for it
+    tour, sac_pp = study["learners"]["sac_pp_tour"], study["learners"]["sac_pp"]
+    assert tour.pop("timed_as") == "sac_pp" and tour == sac_pp
+    assert "timed_as" not in sac_pp and "timed_as" not in study["learners"]["td3"]
     for row in study["learners"].values():
         assert len(row["rounds_ms"]) == len(row["network_rounds_ms"]) == 2
         assert row["planner_over_learner"] == pytest.approx(
