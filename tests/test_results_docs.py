@@ -20,6 +20,7 @@ BLOCKS = {
         ("planner", "profile=readme"),
         ("planner", PAPER),
         ("planner", RICH),
+        ("planner", f"{RICH} algorithms=[ppo,ppo_sb3_schedule]"),
         ("planner", "profile=held_out"),
         ("planner", f"{RICH} algorithms=[sac_pp,sac_pp_tour]"),
     ],
@@ -31,6 +32,7 @@ pytestmark = pytest.mark.xdist_group("results_docs")
 REPORTS: dict = {}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", list(BLOCKS))
 def test_generated_blocks_are_rendered_from_the_store_exactly(page):
     text = (REPO / page).read_text()
