@@ -9,6 +9,10 @@ import sys
 import time
 from pathlib import Path
 
+# Inductor compiles on one thread per xdist worker, as torch runs on one (below): its default
+# pool of a process per core would only contend with the other worker on 2 cores.
+os.environ.setdefault("TORCHINDUCTOR_COMPILE_THREADS", "1")
+
 import pytest
 import torch
 from filelock import FileLock
@@ -46,6 +50,12 @@ TINY_ALGO = {
 
 register_configs()
 torch.set_num_threads(1)  # tests run on a shared 2-core machine
+
+
+def pytest_collection_modifyitems(config, items):
+    # Slow tests first: xdist hands tests out in this order, and a long one started last keeps
+    # the suite waiting on one worker while the other is idle.
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 def tiny_overrides(algo: str) -> list[str]:

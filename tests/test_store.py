@@ -56,6 +56,7 @@ def test_every_study_learner_has_a_golden_entry_with_its_overrides():
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("learner", sorted(read_golden()["learners"]))
 def test_the_golden_runs_give_the_committed_fingerprints(learner):
     """A change that moves a tiny run's numbers fails here. If it was meant, run
