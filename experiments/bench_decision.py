@@ -10,9 +10,11 @@ sensors on the rich state), with the study's 32 held-out episodes as one batch, 
   their values): its ``eval_policy`` in deterministic mode, as every evaluation calls it
   (TensorDict in and out, TorchRL's distribution module), and its bare network, observation
   tensor in, ``tanh`` of the mean out: what a deployed policy runs (checked to give the same
-  action); learners whose networks are the same computation (the same modules, parameters of
-  the same shapes: SAC, SAC+PER and TQC's actors, or PPO and its SB3-schedule variant) are timed
-  once, so that their ratios do not differ by the machine's noise (``timed_as`` names the one timed);
+  action); learners whose networks are the same computation (the same modules, parameters and
+  observations of the same shapes and dtypes: SAC, SAC+PER, TQC, PPO and its SB3-schedule
+  variant share one MLP actor; SAC-PP, SAC+Performer and SAC-PP + Tour warm-up one Performer
+  actor) are timed once, so that their ratios do not differ by the machine's noise
+  (``timed_as`` names the one timed);
 - the planner's decision at its defaults (``make_baseline("mpc", env)``): forking the batch
   into its samples and simulating them over its horizon, its iterations, on the same state.
 
@@ -112,7 +114,9 @@ def scenario(study: str, rounds: int, learners: list[str]) -> dict:
             expected = deterministic(policy, states[name].clone())["action"]
             if not torch.allclose(network(observation), expected, atol=1e-6):
                 raise RuntimeError(f"{name}: the bare network's action differs from eval_policy's")
-            timed_as[name] = next((n for n in timed_as if same_network(policies[n][1], policy)), name)
+            timed = [n for n, t in timed_as.items() if n == t]
+            same = (n for n in timed if same_network(policies[n][1], states[n], policy, states[name]))
+            timed_as[name] = next(same, name)
             if timed_as[name] == name:
                 runs[name] = lambda p=policy, s=states[name]: deterministic(p, s.clone())
                 runs[f"{name}/network"] = lambda n=network, o=observation: n(o)
@@ -141,17 +145,18 @@ def scenario(study: str, rounds: int, learners: list[str]) -> dict:
     }
 
 
-def same_network(a, b) -> bool:
-    """Whether two policies run the same computation: the same modules with parameters and buffers
-    of the same shapes. Their values do not change a forward pass's cost, so such learners (SAC,
-    SAC+PER and TQC's actors; PPO and its SB3-schedule variant) share one timing rather than
-    differ by the machine's noise."""
+def same_network(a, a_state, b, b_state) -> bool:
+    """Whether two policies run the same computation on their observations: the same modules, with
+    parameters, buffers and observations of the same shapes and dtypes (the observation carries
+    what no parameter shows, such as the number of stacked frames or of sensor tokens). Values do
+    not change a forward pass's cost, so such learners share one timing rather than differ by the
+    machine's noise."""
 
-    def shapes(policy) -> list[tuple[str, tuple[int, ...]]]:
-        named = [*policy.named_parameters(), *policy.named_buffers()]
-        return [(key, tuple(value.shape)) for key, value in named]
+    def shapes(policy, state) -> list[tuple[str, tuple[int, ...], torch.dtype]]:
+        named = [*policy.named_parameters(), *policy.named_buffers(), ("observation", state["observation"])]
+        return [(key, tuple(value.shape), value.dtype) for key, value in named]
 
-    return repr(a) == repr(b) and shapes(a) == shapes(b)
+    return repr(a) == repr(b) and shapes(a, a_state) == shapes(b, b_state)
 
 
 def deterministic(policy, td):

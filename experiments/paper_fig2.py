@@ -1312,7 +1312,7 @@ def external_aim(result: dict[str, Any]) -> list[str]:
             + (
                 ", ".join(f"{p.label} ({stats['means'][p.id][OBJECTIVE]['estimate']:+.1f})" for p in above)
                 if above
-                else "no learner"
+                else "none of the learners above"
             )
             + "."
         )

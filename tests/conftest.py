@@ -53,8 +53,8 @@ torch.set_num_threads(1)  # tests run on a shared 2-core machine
 
 
 def pytest_collection_modifyitems(config, items):
-    # Slow tests first: xdist hands tests out in this order, and a long one started last keeps
-    # the suite waiting on one worker while the other is idle.
+    # Slow tests first: xdist hands ungrouped tests out in this order (loadgroup sends multi-test
+    # xdist_groups first), and a long one started last keeps the suite waiting on one worker.
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 

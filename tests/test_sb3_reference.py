@@ -185,7 +185,7 @@ def test_the_learners_above_an_outside_learners_plateau_are_named():
     (line, _) = external_aim(result({"a": 380.0, "b": 350.0, "c": 300.0, "sb3": 350.0, "tour": 400.0}))
     assert line == "Above SB3's plateau (+350.0, 1 run, stopped by plateau): A (+380.0)."
     (line, _) = external_aim(result({"c": 300.0, "sb3": 350.0}))
-    assert line.endswith(": no learner.")
+    assert line.endswith(": none of the learners above.")
     assert external_aim(result({"a": 380.0})) == []
 
 
