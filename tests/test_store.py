@@ -167,14 +167,18 @@ def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_ru
         "runs": runs,
     }
     plan_path = write_plan(tmp_path / "plan.json", plan)
+    # one job for both runs, as a local lane runs its queue: the signal must stop the job, not
+    # only its current run (the next one queued on it is not started)
     job = subprocess.Popen(
         [
             sys.executable,
             "-m",
             "uavbls.study",
+            "-m",
             f"plan={plan_path}",
-            "run=stopped",
-            "hydra.run.dir=" + str(tmp_path / "h"),
+            "run=stopped,unbroken",
+            "hydra/launcher=basic",
+            "hydra.sweep.dir=" + str(tmp_path / "h"),
         ],
         cwd=REPO,
         env={**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "disabled"},
@@ -187,8 +191,9 @@ def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_ru
     assert job.poll() is None, "the job ended before it could be stopped"
     job.send_signal(signal.SIGINT)
     _, stderr = job.communicate(timeout=120)
-    assert job.returncode != 0 and "Training interrupted by SIGINT at frame" in stderr, stderr[-2000:]
+    assert job.returncode == 128 + signal.SIGINT and "Training interrupted by SIGINT at frame" in stderr, stderr[-2000:]
     assert not (tmp_path / "store" / "stopped.json").exists()
+    assert not list((tmp_path / "work" / "runs").glob("unbroken-*")), "the job went on to its next run"
     frames = load_checkpoint(manifest_path(run_dir / "checkpoints", "latest"))["agent"]["counters"]["frames"]
     assert 0 < frames < 640
 

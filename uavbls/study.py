@@ -163,6 +163,7 @@ def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Pa
 
     resume = has_checkpoint(run_dir / "checkpoints")  # resumed runs continue bit for bit (docs/reliability.md)
     command = f"resume={run_dir}" if resume else " ".join([*overrides, f"hydra.run.dir={run_dir}"])
+    stopped: tuple[str, int] | None = None
     with fresh_job_state(threads), output_to(log_path, f"$ python -m uavbls.train {command}"):
         try:
             if resume:
@@ -171,9 +172,16 @@ def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Pa
                 shutil.rmtree(run_dir, ignore_errors=True)
                 run(compose_train_config(overrides), run_dir, overrides=list(overrides))
         except (ConfigError, CheckpointError, NonFiniteError, Interrupted) as error:
-            message = error_message(error, run_dir)[0]
+            message, status = error_message(error, run_dir)
             print(message, file=sys.stderr)  # the CLI's one line, in the run's log
-            raise RuntimeError(f"{message} (log: {log_path})") from None
+            if not isinstance(error, Interrupted):
+                raise RuntimeError(f"{message} (log: {log_path})") from None
+            stopped = message, status
+    if stopped is not None:
+        # A stop signal stops the job, as it stops a sweep of uavbls.train: raised as an error,
+        # the launcher would mark this run failed and start the next one queued on this process.
+        print(f"{stopped[0]} (log: {log_path})", file=sys.stderr)
+        sys.exit(stopped[1])
 
 
 def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, log_path: Path) -> None:
