@@ -114,8 +114,11 @@ def scenario(study: str, rounds: int, learners: list[str]) -> dict:
             expected = deterministic(policy, states[name].clone())["action"]
             if not torch.allclose(network(observation), expected, atol=1e-6):
                 raise RuntimeError(f"{name}: the bare network's action differs from eval_policy's")
-            timed = [n for n, t in timed_as.items() if n == t]
-            same = (n for n in timed if same_network(policies[n][1], states[n], policy, states[name]))
+            same = (
+                n
+                for n, t in timed_as.items()
+                if n == t and same_network(policies[n][1], states[n], policy, states[name])
+            )
             timed_as[name] = next(same, name)
             if timed_as[name] == name:
                 runs[name] = lambda p=policy, s=states[name]: deterministic(p, s.clone())

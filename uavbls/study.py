@@ -155,7 +155,8 @@ def fresh_job_state(threads: int) -> Iterator[None]:
 def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Path) -> None:
     """``python -m uavbls.train <overrides> hydra.run.dir=<run_dir>``, in this process (a job pays
     no second interpreter's imports), or its ``resume=<run_dir>`` when the folder holds a checkpoint;
-    the output goes to ``log_path``. An expected failure raises one line naming the run and log."""
+    the output goes to ``log_path``. An expected failure raises one line naming the run and log; a
+    stop signal, once the run's checkpoint is saved, exits the job with 128 + its number."""
     from uavbls.builders import load_run_config
     from uavbls.checkpoint import CheckpointError, has_checkpoint
     from uavbls.train import Interrupted, NonFiniteError, error_message, run
