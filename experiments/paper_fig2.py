@@ -32,6 +32,7 @@ import logging
 import os
 import re
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -484,9 +485,14 @@ def score_matrices(results: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     return scores
 
 
-def learning_curves(
-    policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator, grid: list[float] | None = None
-) -> dict[str, Any]:
+def bootstrap_stream(cfg: Fig2Config, *names: str) -> np.random.Generator:
+    """The bootstrap's random stream for one statistic of one policy, named rather than drawn in turn
+    from one shared stream: a policy's intervals then move only when its own records do, never
+    because another run landed or a study gained a policy."""
+    return np.random.default_rng([cfg.stats_seed, *(zlib.crc32(name.encode()) for name in names)])
+
+
+def learning_curves(policies: list[Policy], cfg: Fig2Config, grid: list[float] | None = None) -> dict[str, Any]:
     """Each run's held-out ``cfg.curve_key`` interpolated on one grid of ``cfg.curve_axis``; mean
     and bootstrap interval across seeds at each grid point. The grid reaches the longest run, and a
     run that stopped earlier keeps its last value (its policy no longer changes, and its
@@ -501,7 +507,9 @@ def learning_curves(
     out: dict[str, Any] = {"steps": list(grid), "axis": cfg.curve_axis, "key": cfg.curve_key, "policies": {}}
     for policy in learned:
         values = np.stack([np.interp(grid, steps, rewards) for steps, rewards in policy.curves])
-        mean, lo, hi = bootstrap_ci(values, confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng)
+        mean, lo, hi = bootstrap_ci(
+            values, confidence=cfg.confidence, n_boot=cfg.n_boot, rng=bootstrap_stream(cfg, "curve", policy.id)
+        )
         out["policies"][policy.id] = {
             "mean": np.atleast_1d(mean).tolist(),
             "low": np.atleast_1d(lo).tolist(),
@@ -515,15 +523,18 @@ def as_dict(interval: Interval) -> dict[str, float]:
     return {"estimate": float(interval.estimate), "low": float(interval.low), "high": float(interval.high)}
 
 
-def statistics(
-    policies: list[Policy], cfg: Fig2Config, rng: np.random.Generator, reference: Policy | None = None
-) -> dict[str, Any]:
-    """Means, IQMs and each policy's probability of being beaten by ``cfg.reference`` (taken from
-    ``policies``, or given as ``reference`` when it is not among them)."""
+def statistics(policies: list[Policy], cfg: Fig2Config) -> dict[str, Any]:
+    """Means, IQMs and each policy's probability of being beaten by ``cfg.reference``, each
+    interval drawn from a stream of its own (``bootstrap_stream``)."""
     means = {
         p.id: {
             key: as_dict(
-                hierarchical_bootstrap_ci(p.scores[key], confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng)
+                hierarchical_bootstrap_ci(
+                    p.scores[key],
+                    confidence=cfg.confidence,
+                    n_boot=cfg.n_boot,
+                    rng=bootstrap_stream(cfg, "mean", p.id, key),
+                )
             )
             for key in METRICS
         }
@@ -532,12 +543,16 @@ def statistics(
     iqms = {
         p.id: as_dict(
             stratified_bootstrap_ci(
-                p.scores[OBJECTIVE], stat=iqm, confidence=cfg.confidence, n_boot=cfg.n_boot, rng=rng
+                p.scores[OBJECTIVE],
+                stat=iqm,
+                confidence=cfg.confidence,
+                n_boot=cfg.n_boot,
+                rng=bootstrap_stream(cfg, "iqm", p.id),
             )
         )
         for p in policies
     }
-    reference = next((p for p in policies if p.id == cfg.reference), reference)
+    reference = next((p for p in policies if p.id == cfg.reference), None)
     improvement = {}
     if reference is not None:
         for p in policies:
@@ -548,7 +563,7 @@ def statistics(
                     stat=probability_of_improvement,
                     confidence=cfg.confidence,
                     n_boot=cfg.n_boot,
-                    rng=rng,
+                    rng=bootstrap_stream(cfg, "improvement", reference.id, p.id),
                 )
                 improvement[p.id] = as_dict(interval)
     return {"means": means, "iqm": iqms, "probability_of_improvement": improvement}
@@ -556,8 +571,15 @@ def statistics(
 
 # ---------------------------------------------------------------------------- 4. outputs
 def plot_figures(
-    policies: list[Policy], curves: dict[str, Any], stats: dict[str, Any], cfg: Fig2Config, out_dir: Path
+    policies: list[Policy],
+    curves: dict[str, Any],
+    stats: dict[str, Any],
+    cfg: Fig2Config,
+    out_dir: Path,
+    pending: int = 0,
 ) -> list[Path]:
+    """Fig. 2 and its panels, the aggregates and the plateaus; ``pending``: the study's runs not in
+    the store yet, which a figure drawn part-way says in its title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -565,7 +587,8 @@ def plot_figures(
 
     learned = [p for p in policies if p.kind != "baseline"]  # the learners, the outside ones too
     fixed = [p for p in policies if p.kind == "baseline"]
-    colors = {p.id: plt.cm.tab10(i % 10) for i, p in enumerate(learned)}
+    palette = [plt.cm.tab10(i) for i in range(10) if i != 7]  # tab10's 8th is grey: the baselines' colour
+    colors = {p.id: palette[i % len(palette)] for i, p in enumerate(learned)}
     colors.update({p.id: plt.cm.Greys(0.3 + 0.55 * j / max(1, len(fixed) - 1)) for j, p in enumerate(fixed)})
     labels = {p.id: p.label for p in policies}
 
@@ -607,8 +630,10 @@ def plot_figures(
     curve_panel(fig.add_subplot(grid[0]))
     for i, key in enumerate(PANELS):
         bar_panel(fig.add_subplot(grid[i + 1]), key)
+    learning_runs = sum(len(p.runs) for p in policies if p.kind == "learning")
+    part_way = f" ({learning_runs} of {learning_runs + pending} runs in the store)" if pending else ""
     fig.suptitle(
-        f"{cfg.name}: {budget(cfg)} × {len(cfg.seeds)} seeds; bars: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}), "
+        f"{cfg.name}: {budget(cfg)} × {len(cfg.seeds)} seeds{part_way}; bars: {cfg.eval_episodes} held-out episodes (seed {cfg.eval_seed}), "
         f"mean with {cfg.confidence:.0%} bootstrap CI over runs and episodes; grey = non-learning",
         fontsize=9,
     )
@@ -1175,7 +1200,7 @@ def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, An
     env = study_env(cfg, records)
     baselines = baseline_records(cfg, env, store, train=False)
     result = analyse(cfg, records, baselines, pending, overrides, env)
-    figures = plot_figures(result["policies"], result["curves"], result["stats"], cfg, out_dir)
+    figures = plot_figures(result["policies"], result["curves"], result["stats"], cfg, out_dir, len(pending))
     write_tables(result, cfg, out_dir)
     log.info(
         "wrote %s, results.csv, results.json, results.md and %d figures in %.0f s",
@@ -1203,18 +1228,12 @@ def analyse(
     policies = collect(cfg, records, baselines, external_records(cfg, store_folder(cfg)))
     generated = torch.tensor(next(iter(baselines.values()))[0]["held_out"]["per_episode"]["generated_bits"])
     bound = float(reward_upper_bound(typed_env(env_config), generated).mean())
-    # The outside learners draw from a stream of their own, on the learners' grid: adding one
-    # moves no other number of the study.
+    # The outside learners are drawn on the learners' grid, so adding one moves no curve of theirs.
     ours = [p for p in policies if p.kind != "external"]
     outside = [p for p in policies if p.kind == "external"]
-    rng, outside_rng = np.random.default_rng(cfg.stats_seed), np.random.default_rng([cfg.stats_seed, 1])
-    curves = learning_curves(ours, cfg, rng)
-    stats = statistics(ours, cfg, rng)
-    if outside:
-        reference = next((p for p in ours if p.id == cfg.reference), None)
-        curves["policies"].update(learning_curves(outside, cfg, outside_rng, grid=curves["steps"])["policies"])
-        for name, values in statistics(outside, cfg, outside_rng, reference=reference).items():
-            stats[name].update(values)
+    curves = learning_curves(ours, cfg)
+    curves["policies"].update(learning_curves(outside, cfg, grid=curves["steps"])["policies"])
+    stats = statistics(policies, cfg)
     speed = convergence(policies, cfg)
     claims = paper_claims(policies, stats, speed)
     return {
@@ -1430,7 +1449,7 @@ def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Co
             stat=probability_of_improvement,
             confidence=cfg.confidence,
             n_boot=cfg.n_boot,
-            rng=cfg.stats_seed,
+            rng=bootstrap_stream(cfg, "rich_over_paper", p.id),
         )
         fairness, collected = ([mean(paper, q, key), mean(rich, p, key)] for key in ("fairness", COLLECTED_SHARE))
         lines.append(
@@ -1476,7 +1495,7 @@ def render_docs(text: str, reports: dict[str, tuple[Fig2Config, dict[str, Any] |
     return DOC_BLOCK.sub(block, text)
 
 
-@hydra.main(config_path="../conf/fig2", config_name="paper_fig2", version_base="1.3")
+@hydra.main(config_path=str(REPO / "conf" / "fig2"), config_name="paper_fig2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
@@ -1493,4 +1512,9 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    # Run the importable module, not this __main__ copy of it: a module that imports
+    # experiments.paper_fig2 (the outside learners' records do) registers its Fig2Config schema again,
+    # and the two copies' classes would then differ.
+    from experiments.paper_fig2 import main as module_main
+
+    module_main()

@@ -87,10 +87,31 @@ def test_learning_curves_hold_a_stopped_runs_last_evaluation():
     short = (np.array([0.0, 10.0]), np.array([0.0, 10.0]))  # stopped at 10 s
     long = (np.array([0.0, 20.0]), np.array([0.0, 40.0]))
     policy = Policy("p", "P", "learning", {}, {}, [0, 1], [short, long])
-    rng = np.random.default_rng(0)
-    evaluations = learning_curves([policy], Fig2Config(curve_key="eval/episode_reward", curve_points=3), rng)
+    evaluations = learning_curves([policy], Fig2Config(curve_key="eval/episode_reward", curve_points=3))
     assert evaluations["steps"] == [0.0, 10.0, 20.0]  # to the longest run; the short one keeps its 10
     assert evaluations["policies"]["p"]["mean"] == pytest.approx([0.0, 15.0, 25.0])
+
+
+def test_a_policys_intervals_do_not_move_when_another_policy_lands():
+    """The prose quotes intervals from these tables: one policy's must stay put while the other
+    learners' runs land (they once shared one random stream, so every landing moved them all)."""
+    from experiments.paper_fig2 import METRICS, OBJECTIVE, Policy, statistics
+
+    rng = np.random.default_rng(7)
+
+    def policy(name: str, runs: int) -> Policy:
+        scores = {key: rng.normal(100, 20, (runs, 6)) for key in METRICS}
+        curves = [(np.array([0.0, 10.0]), rng.normal(50, 10, 2)) for _ in range(runs)]
+        return Policy(name, name.upper(), "learning", scores, {}, list(range(runs)), curves)
+
+    cfg = Fig2Config(n_boot=200, reference="sac_pp")
+    sac_pp, sac = policy("sac_pp", 3), policy("sac", 2)
+    alone = statistics([sac_pp, sac], cfg)
+    joined = statistics([policy("tqc", 4), sac_pp, policy("td3", 1), sac], cfg)
+    assert joined["means"]["sac_pp"] == alone["means"]["sac_pp"]
+    assert joined["iqm"]["sac"] == alone["iqm"]["sac"]
+    assert joined["probability_of_improvement"]["sac"] == alone["probability_of_improvement"]["sac"]
+    assert alone["means"]["sac_pp"][OBJECTIVE]["low"] < alone["means"]["sac_pp"][OBJECTIVE]["high"]
 
 
 def test_a_typo_in_the_pipeline_config_fails_at_composition():
@@ -104,7 +125,7 @@ def test_zero_parallel_jobs_fail_at_composition():
 
 
 @pytest.mark.slow
-def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_path):
+def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_path, monkeypatch):
     out = tmp_path / "fig2"
     args = ["profile=tiny", f"out_dir={out}", "jobs=1"]  # joblib in the dispatcher's process (lanes: test_launch)
     first = run_cli("experiments.paper_fig2", args, cwd=REPO, timeout=300)
@@ -149,16 +170,34 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
     assert stamps == {p: p.stat().st_mtime_ns for p in stamps}, "a finished run was redone"
     assert (out / "results.md").read_text() == table
 
-    # The report from the store alone, in another folder, needs no run folder.
-    elsewhere = tmp_path / "report"
-    only = run_cli(
-        "experiments.paper_fig2",
-        ["profile=tiny", f"out_dir={elsewhere}", f"store_dir={store}", "report_only=true"],
-        cwd=REPO,
-        timeout=200,
+    # The report from the store alone, in another folder, needs no run folder; docs= re-renders a
+    # page's block. An outside learner's module that imports this one (as SB3's does) loads it a
+    # second time beside __main__: the docs step once failed on the two copies' config classes.
+    from uavbls.store import SCHEMA
+
+    (tmp_path / "stand_in_learner.py").write_text(
+        "def current(cfg, seed, record):\n"
+        "    import experiments.paper_fig2\n\n"
+        "    return 'a stand-in that is never current'\n"
     )
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    (store / "sb3_ppo_s0.json").write_text(json.dumps({"schema": SCHEMA}))
+    study = f"profile=tiny store_dir={store} external.sb3_ppo.module=stand_in_learner"
+    page = tmp_path / "page.md"
+    opening = f"<!-- generated: python -m experiments.paper_fig2 {study} -->\n"
+    page.write_text(f"Intro.\n\n{opening}stale\n<!-- end generated -->\n")
+    elsewhere = tmp_path / "report"
+    arguments = [*study.split(), f"out_dir={elsewhere}", "report_only=true", f"docs={page}"]
+    only = run_cli("experiments.paper_fig2", arguments, cwd=REPO, timeout=200)
     assert only.returncode == 0, only.stderr[-3000:]
-    assert not (elsewhere / "runs").exists() and (elsewhere / "results.md").read_text() == table
+    assert not (elsewhere / "runs").exists()
+    assert (elsewhere / "results.md").read_text() == table.replace(
+        " profile=tiny`", f" {study.replace(f' store_dir={store}', '')}`"
+    )
+    assert "sb3_ppo_s0 is left out: a stand-in that is never current" in only.stdout + only.stderr
+    rendered = page.read_text()
+    assert rendered.startswith(f"Intro.\n\n{opening}") and "stale" not in rendered
+    assert "| SAC-PP | learning | 2 |" in rendered
 
 
 def test_the_paper_claims_are_checked_on_the_metric_each_is_stated_for():
