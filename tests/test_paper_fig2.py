@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sys
 
 import numpy as np
@@ -180,7 +181,7 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
         "    import experiments.paper_fig2\n\n"
         "    return 'a stand-in that is never current'\n"
     )
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
     (store / "sb3_ppo_s0.json").write_text(json.dumps({"schema": SCHEMA}))
     study = f"profile=tiny store_dir={store} external.sb3_ppo.module=stand_in_learner"
     page = tmp_path / "page.md"

@@ -68,11 +68,17 @@ def test_the_committed_figures_are_drawn_from_the_store(folder):
     drawn = json.loads((REPO / folder / "results.json").read_text())
     assert drawn["config"]["observation"] == cfg.observation and drawn["config"]["seeds"] == cfg.seeds
     stored = {p.id: p for p in result["policies"]}
+    assert set(drawn["policies"]) == set(stored), "the figure and the store hold other policies"
     complete = set()
     for policy_id, policy in drawn["policies"].items():
         now = stored[policy_id]
         assert set(policy["seeds"]) <= set(now.seeds), f"{policy_id}: drawn runs that the store does not hold"
-        for seed, mean in zip(policy["seeds"], policy["per_run_mean"]["episode_reward"]):
+        if now.kind == "learning":  # what the figure lacks, its title counts as pending
+            waiting = {
+                int(name.rsplit("_s", 1)[1]) for name in drawn["pending"] if name.rsplit("_s", 1)[0] == policy_id
+            }
+            assert set(policy["seeds"]) | waiting == set(cfg.seeds), f"{policy_id}: runs neither drawn nor pending"
+        for seed, mean in zip(policy["seeds"], policy["per_run_mean"]["episode_reward"], strict=True):
             assert mean == pytest.approx(now.scores["episode_reward"][now.seeds.index(seed)].mean(), abs=1e-9)
         if policy["seeds"] == now.seeds:
             complete.add(policy_id)
@@ -85,32 +91,40 @@ def test_the_committed_figures_are_drawn_from_the_store(folder):
 
 
 # ---------------------------------------------------------------- the prose's numbers
-# A number in running text is a measured one when it has a sign, decimals or thousands groups
-# (+246.4, 0.60, 1 792 000); a bare small integer is a count, a seed or a setting.
-NUMBER = re.compile(r"(?<![\w.])([+−-]?)(\d{1,3}(?:[  _]\d{3})+|\d+)(\.\d+)?(?!\w)")
+# A number in running text is a measured one when it has a sign, decimals, thousands groups or a
+# percent sign (+246.4, 0.60, 1 792 000, 89 %); a bare integer is a count, a seed or a setting.
+# The unit after it says which results it may quote: kJ and Mbit the stored runs' energy and data.
+GROUP = "[ \u00a0\u2009\u202f_]"  # the thousands separators the docs and the YAML use
+NUMBER = re.compile(rf"(?<![\w.])([+−-]?)(\d{{1,3}}(?:{GROUP}\d{{3}})+|\d+)(\.\d+)?(?!\w|\.\d)(?:\s?(%|kJ\b|Mbit\b))?")
 # Code, commands and link targets are not claims.
 NOT_PROSE = re.compile(r"```.*?```|`[^`\n]*`|\]\([^)]*\)", re.S)
 PROSE_PAGES = ["README.md", "docs/results.md"]
+UNITS = ("", "%", "kJ", "Mbit")
 
 
 def numbers(text: str):
-    """(as written, value, decimals, measured?) of every number in ``text``."""
+    """(as written, value, decimals, signed?, unit, measured?) of every number in ``text``."""
     for match in NUMBER.finditer(text):
-        sign, whole, fraction = match.groups()
-        value = float(re.sub(r"[  _]", "", whole) + (fraction or ""))
-        grouped = whole != re.sub(r"[  _]", "", whole)
+        sign, whole, fraction, unit = match.groups()
+        digits = re.sub(GROUP, "", whole)
+        value = float(digits + (fraction or "")) * (-1 if sign in ("-", "−") and sign else 1)
         decimals = len(fraction) - 1 if fraction else 0
-        yield match[0], -value if sign in ("-", "−") and sign else value, decimals, bool(sign or fraction or grouped)
+        measured = bool(sign or fraction or digits != whole or unit == "%")
+        yield match[0], value, decimals, bool(sign), unit or "", measured
 
 
-def rendered_numbers() -> np.ndarray:
-    """Every number a results file holds for the prose to quote: the generated blocks of every page,
-    each stored run's held-out means (in the units the tables use), frames and updates, the committed
-    runs' eval summaries, and the study profiles' settings."""
-    values: list[float] = []
+def rendered_numbers() -> dict[str, np.ndarray]:
+    """Per unit, every number a results file holds for the prose to quote: the generated blocks of
+    every page (kJ and Mbit only where written so), each stored run's held-out
+    reward, fairness, frames and updates, its energy in kJ and data in Mbit, the committed runs' eval
+    summaries, and the study profiles' settings."""
+    pools: dict[str, list[float]] = {unit: [] for unit in UNITS}
     for page in BLOCKS:
         for block in DOC_BLOCK.finditer((REPO / page).read_text()):
-            values += [value for _, value, _, _ in numbers(block["body"])]
+            for _, value, _, _, unit, _ in numbers(block["body"]):
+                # a table's cells carry their unit in its header: any cell is a plain number or a share
+                for pool in {"", "%", unit}:
+                    pools[pool].append(value)
     summaries = [
         *(REPO / "experiments/results/store").rglob("*.json"),
         *(REPO / "docs/figures").rglob("eval_summary.json"),
@@ -118,24 +132,26 @@ def rendered_numbers() -> np.ndarray:
     for path in summaries:
         record = json.loads(path.read_text())
         metrics = record.get("held_out", record).get("metrics", {})
-        for key, value in metrics.items():
-            if isinstance(value, (int, float)) and not key.endswith("_std"):
-                values += [value, value / 1e6, value / 1e3]  # as is, in Mbit, in kJ
-        values += [record[key] for key in ("frames", "updates") if isinstance(record.get(key), (int, float))]
+        pools[""] += [metrics[key] for key in ("eval/episode_reward", "eval/fairness") if key in metrics]
+        pools[""] += [record[key] for key in ("frames", "updates") if isinstance(record.get(key), (int, float))]
+        if "eval/energy_J" in metrics:
+            pools["kJ"].append(metrics["eval/energy_J"] / 1e3)
+        if "eval/data_bits" in metrics:
+            pools["Mbit"].append(metrics["eval/data_bits"] / 1e6)
     for path in (REPO / "conf/fig2").rglob("*.yaml"):
-        values += [value for _, value, _, _ in numbers(path.read_text())]
-    return np.asarray(values, dtype=float)
+        pools[""] += [value for _, value, *_ in numbers(path.read_text())]
+    return {unit: np.asarray(values, dtype=float) for unit, values in pools.items()}
 
 
-def unsourced(prose: str, sources: np.ndarray) -> list[str]:
+def unsourced(prose: str, sources: dict[str, np.ndarray]) -> list[str]:
     """The measured numbers of ``prose`` that, to their printed precision, are none of ``sources``
-    (nor one of them as a percentage, nor its size: a gap is written as a positive amount)."""
-    candidates = np.concatenate([sources, 100 * sources, -sources])
-    return [
-        written
-        for written, value, decimals, measured in numbers(NOT_PROSE.sub(" ", prose))
-        if measured and not (np.abs(candidates - value) <= 0.5 * 10.0**-decimals + 1e-9).any()
-    ]
+    in their unit; an unsigned number is a size (a gap, a spread) and may quote a negative one."""
+    missing = []
+    for written, value, decimals, signed, unit, measured in numbers(NOT_PROSE.sub(" ", prose)):
+        pool = sources.get(unit, np.empty(0))
+        if measured and not (np.abs((pool if signed else np.abs(pool)) - value) <= 0.5 * 10.0**-decimals + 1e-9).any():
+            missing.append(written)
+    return missing
 
 
 @pytest.mark.parametrize("page", PROSE_PAGES)
@@ -149,9 +165,18 @@ def test_every_measured_number_in_the_prose_is_one_a_results_file_renders(page):
 
 
 def test_the_prose_check_tells_a_quoted_number_from_an_invented_one():
-    written = [text for text, *_ in numbers("+246.4 and −1.5, 0.6, 1 792 000 frames, 262_144, 7 runs")]
-    assert written == ["+246.4", "−1.5", "0.6", "1 792 000", "262_144", "7"]
-    # SAC-PP's mean on the paper's state is 246.43 in docs/results.md's table; 987.65 is no result.
-    prose = "SAC-PP scores +246.4, or 69 %, in 7 runs; `+111.11` is code; it once scored +987.65."
-    assert unsourced(prose, np.array([246.43, 0.69])) == ["+987.65"]
-    assert unsourced(prose, rendered_numbers()) == ["+987.65"]
+    found = [
+        (text, unit) for text, _, _, _, unit, _ in numbers("+246.4 and −1.5 kJ, 0.6, 1\u202f792\u202f000, 69 %, 7")
+    ]
+    assert found == [
+        ("+246.4", ""),
+        ("−1.5 kJ", "kJ"),
+        ("0.6", ""),
+        ("1\u202f792\u202f000", ""),
+        ("69 %", "%"),
+        ("7", ""),
+    ]
+    sources = {"": np.array([246.43, -12.0]), "%": np.array([69.0]), "kJ": np.array([27.53])}
+    prose = "+246.4, 69 %, 12.0 apart and 27.5 kJ in 7 runs; `+111.11` is code; +987.65, 70 %, 246.4 kJ, −246.4."
+    assert unsourced(prose, sources) == ["+987.65", "70 %", "246.4 kJ", "−246.4"]
+    assert unsourced("SAC-PP spends 27.53 kJ, +987.65 or 246.4 kJ", rendered_numbers()) == ["+987.65", "246.4 kJ"]

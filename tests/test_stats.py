@@ -8,7 +8,6 @@ import pytest
 from uavbls.stats import (
     bootstrap_ci,
     hierarchical_bootstrap_ci,
-    interval_estimates,
     iqm,
     probability_of_improvement,
     stratified_bootstrap_ci,
@@ -83,12 +82,6 @@ def test_probability_of_improvement_interval_contains_its_estimate():
     assert estimate > 0.6
     separated = stratified_bootstrap_ci(x + 10, y, stat=probability_of_improvement, rng=1)
     assert separated == (1.0, 1.0, 1.0)
-
-
-def test_interval_estimates_per_policy():
-    estimates = interval_estimates({"a": np.arange(1, 9).reshape(4, 2), "b": np.zeros((3, 2))}, rng=0, n_boot=200)
-    assert estimates["a"].estimate == pytest.approx(4.5) and estimates["b"] == (0.0, 0.0, 0.0)
-    assert estimates["a"].low <= 4.5 <= estimates["a"].high
 
 
 def test_hierarchical_bootstrap_with_one_run_resamples_episodes():

@@ -158,23 +158,6 @@ def stratified_bootstrap_ci(
     return Interval(float(stat(*matrices)), float(low), float(high))
 
 
-def interval_estimates(
-    scores_per_policy: dict[str, np.ndarray],
-    *,
-    stat: Callable[..., float] = iqm,
-    confidence: float = 0.95,
-    n_boot: int = N_BOOT,
-    rng: np.random.Generator | int | None = None,
-) -> dict[str, Interval]:
-    """``stat`` with a stratified bootstrap interval for each policy's (runs, tasks) matrix
-    (rliable's ``get_interval_estimates``)."""
-    generator = _rng(rng)
-    return {
-        name: stratified_bootstrap_ci(scores, stat=stat, confidence=confidence, n_boot=n_boot, rng=generator)
-        for name, scores in scores_per_policy.items()
-    }
-
-
 def plateau_reached(values, window: int, tolerance: float) -> bool:
     """Whether a learning curve has flattened: the mean of its last ``window`` values exceeds the
     mean of the ``window`` values before them by less than ``tolerance`` (a fall counts too), and
