@@ -1460,28 +1460,34 @@ def states_table(rich: dict[str, Any], paper: dict[str, Any] | None, cfg: Fig2Co
     return [*lines, ""]
 
 
-def render_docs(text: str, reports: dict[str, tuple[Fig2Config, dict[str, Any] | None]] | None = None) -> str:
+Reports = dict[str, tuple[Fig2Config, dict[str, Any] | None]]
+
+
+def cached_report(overrides: list[str], reports: Reports) -> tuple[Fig2Config, dict[str, Any] | None]:
+    """The study's config and ``store_report``, analysed once per set of overrides in ``reports``
+    (a page's blocks, and the checks of its figures, share each study's analysis)."""
+    key = " ".join(overrides)
+    if key not in reports:
+        cfg = compose_fig2(overrides)
+        reports[key] = (cfg, store_report(cfg, key))
+    return reports[key]
+
+
+def render_docs(text: str, reports: Reports | None = None) -> str:
     """``text`` with every generated block re-rendered from the results store: a block opened by
     ``<!-- generated: python -m experiments.paper_fig2 <overrides> -->`` holds that study's tables
     (``generated planner``, ``headline`` and ``states`` blocks other views of it). ``reports``
     caches each study's analysis by its overrides, for pages rendered from one unchanged store."""
     reports = {} if reports is None else reports
 
-    def report(overrides: list[str]) -> tuple[Fig2Config, dict[str, Any] | None]:
-        key = " ".join(overrides)  # a page's blocks share each study's analysis
-        if key not in reports:
-            cfg = compose_fig2(overrides)
-            reports[key] = (cfg, store_report(cfg, key))
-        return reports[key]
-
     def block(match: re.Match) -> str:
         overrides = match["overrides"].split()
-        cfg, result = report(overrides)
+        cfg, result = cached_report(overrides, reports)
         if result is not None and match["view"] == "states":
             if cfg.observation != "rich":
                 raise ValueError(f"a states block compares a rich-state study with its paper twin: {match[1]!r}")
             paper = [o for o in overrides if not o.startswith("observation=")] + ["observation=paper"]
-            body = "\n".join(states_table(result, report(paper)[1], cfg))
+            body = "\n".join(states_table(result, cached_report(paper, reports)[1], cfg))
         elif result is not None:
             view = {"planner": planner_table, "headline": headline}.get(match["view"], study_tables)
             body = "\n".join(view(result, cfg))

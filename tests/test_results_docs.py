@@ -5,6 +5,7 @@ results file renders."""
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import sys
@@ -14,7 +15,7 @@ import pytest
 from conftest import REPO
 
 sys.path.insert(0, str(REPO))
-from experiments.paper_fig2 import DOC_BLOCK, compose_fig2, render_docs, store_report
+from experiments.paper_fig2 import DOC_BLOCK, cached_report, render_docs
 
 PAPER, RICH = "profile=converged observation=paper", "profile=converged observation=rich"
 BLOCKS = {
@@ -60,11 +61,7 @@ def test_the_committed_figures_are_drawn_from_the_store(folder):
     """A figure drawn part-way may lag the store by the runs landed since (its title says how many
     it holds), but every run it draws is a stored record, and a policy whose runs are all drawn has
     the store's statistics exactly (each policy's bootstrap has a stream of its own)."""
-    overrides = FIGURES[folder]
-    if overrides not in REPORTS:
-        cfg = compose_fig2(overrides.split())
-        REPORTS[overrides] = (cfg, store_report(cfg, overrides))
-    cfg, result = REPORTS[overrides]
+    cfg, result = cached_report(FIGURES[folder].split(), REPORTS)
     drawn = json.loads((REPO / folder / "results.json").read_text())
     assert drawn["config"]["observation"] == cfg.observation and drawn["config"]["seeds"] == cfg.seeds
     stored = {p.id: p for p in result["policies"]}
@@ -107,12 +104,13 @@ def numbers(text: str):
     for match in NUMBER.finditer(text):
         sign, whole, fraction, unit = match.groups()
         digits = re.sub(GROUP, "", whole)
-        value = float(digits + (fraction or "")) * (-1 if sign in ("-", "−") and sign else 1)
+        value = float(digits + (fraction or "")) * (-1 if sign in ("-", "−") else 1)
         decimals = len(fraction) - 1 if fraction else 0
         measured = bool(sign or fraction or digits != whole or unit == "%")
         yield match[0], value, decimals, bool(sign), unit or "", measured
 
 
+@functools.cache  # the committed files, read once per test process
 def rendered_numbers() -> dict[str, np.ndarray]:
     """Per unit, every number a results file holds for the prose to quote: the generated blocks of
     every page (kJ and Mbit only where written so), each stored run's held-out
