@@ -21,7 +21,10 @@ layouts never seen in training): the source's token policies at each ``--eval-n`
 ``--areas`` (square side, m) on resampled layouts; each ``tokens_n<N>`` at its own N; the flat
 policy on resampled layouts of its N and area, and on its own layout. Each evaluation is a record
 of the store too (it needs the run's checkpoint once), with the reference policies on the same
-episodes. ``--out`` (JSON), the table and the figure are built from the store alone.
+episodes. ``--out`` (JSON), the table and the figure are built from the store alone;
+``--store-only`` builds them without training anything, from what the store holds so far (a run,
+or an evaluation whose run folder is not on this machine, that the store lacks is listed as
+pending, and the cells that need it are left out).
 """
 
 from __future__ import annotations
@@ -96,8 +99,16 @@ def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[
     }
 
 
-def transfer_evaluation(plan: dict[str, Any], run: str, env_overrides: dict[str, Any]) -> dict[str, Any]:
-    """The store's record of ``run``'s policy evaluated on ``env_overrides``, made once from its checkpoint."""
+def evaluation_slug(env_overrides: dict[str, Any]) -> str:
+    """How an evaluation's file names its env overrides (``own``: the run's training layout)."""
+    return "_".join(f"{k.removeprefix('env.')}={v}" for k, v in sorted(env_overrides.items())) or "own"
+
+
+def transfer_evaluation(
+    plan: dict[str, Any], run: str, env_overrides: dict[str, Any], *, store_only: bool = False
+) -> dict[str, Any] | None:
+    """The store's record of ``run``'s policy evaluated on ``env_overrides``, made once from its
+    checkpoint; with ``store_only``, None where the store lacks it and this machine has no run folder."""
     from uavbls.config import EvaluateConfig
     from uavbls.evaluate import evaluate_run
 
@@ -114,14 +125,15 @@ def transfer_evaluation(plan: dict[str, Any], run: str, env_overrides: dict[str,
             "planner": plan.get("planner", False),
         }
     )
-    slug = "_".join(f"{k.removeprefix('env.')}={v}" for k, v in sorted(env_overrides.items())) or "own"
-    path = store / "evaluations" / f"{run}__{slug}.json"
+    path = store / "evaluations" / f"{run}__{evaluation_slug(env_overrides)}.json"
     record = read_record(path)
     if stale_reason(record, key=key, golden=trained["golden"]) is None:
         assert record is not None
         return record
     run_dir = Path(plan["work_dir"]) / "runs" / f"{run}-{trained['key']}"
     if not run_dir.is_dir():
+        if store_only:
+            return None
         raise SystemExit(f"{path} is missing and so is the run folder {run_dir} it would be evaluated from")
     planner = bool(plan.get("planner", False))
     result = evaluate_run(
@@ -168,6 +180,11 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="a smoke run: tiny scenario and budget, one seed")
     parser.add_argument("--report", action="store_true", help="only print the table and draw the figure of --out")
+    parser.add_argument(
+        "--store-only",
+        action="store_true",
+        help="train nothing: build --out, the table and the figure from the store's records so far, naming what is pending",
+    )
     args = parser.parse_args()
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
@@ -189,7 +206,8 @@ def main() -> None:
     plan = plan_study(args, common, token_updates)
     plan["planner"] = args.planner
     plan_path = write_plan(args.work_dir / "plan.json", plan)
-    dispatch(plan_path, list(plan["runs"]), launcher=args.launcher, jobs=args.jobs)
+    if not args.store_only:
+        dispatch(plan_path, list(plan["runs"]), launcher=args.launcher, jobs=args.jobs)
     results = assemble(plan, args)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1) + "\n")
@@ -200,11 +218,14 @@ def main() -> None:
 def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
     """The study's rows, every one from a store record (evaluations made once, then reused)."""
     store, source = Path(plan["store"]), args.train_n[0]
-    runs = {}
+    runs, pending = {}, set()
     for name, spec in plan["runs"].items():
         record = read_record(store / f"{name}.json")
         key = run_key(compose_train_config(spec["overrides"]))
         reason = stale_reason(record, key=key, golden=plan["golden"][spec["variant"]])
+        if reason is not None and args.store_only:
+            pending.add(name)
+            continue
         if reason is not None:
             raise SystemExit(f"{name} has no current record in {store}: {reason}")
         assert record is not None
@@ -224,8 +245,13 @@ def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
         "rows": [],
     }
 
-    def evaluated(run: str, overrides: dict[str, Any]) -> dict[str, Any]:
-        record = transfer_evaluation(plan, run, overrides)
+    def evaluated(run: str, overrides: dict[str, Any]) -> dict[str, Any] | None:
+        """The cell's scores, or None (and ``run``'s evaluation pending) where the store cannot give them."""
+        record = None if run in pending else transfer_evaluation(plan, run, overrides, store_only=args.store_only)
+        if record is None:
+            if run not in pending:
+                pending.add(f"{run}__{evaluation_slug(overrides)}")
+            return None
         return {
             "policy": record["policy"],
             "fairness": record["fairness"],
@@ -238,16 +264,24 @@ def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
         for n in args.eval_n:
             for side in args.areas:
                 overrides = {"env.n_sensors": n, "env.layout": "resample", **area_overrides(side)}
-                row = {"seed": seed, "eval_n": n, "area_m": side, "trained": f"tokens_n{source}"}
-                row.update(evaluated(f"tokens_n{source}_s{seed}", overrides))
+                cell = evaluated(f"tokens_n{source}_s{seed}", overrides)
+                if cell is None:
+                    continue
+                row = {"seed": seed, "eval_n": n, "area_m": side, "trained": f"tokens_n{source}", **cell}
                 own = f"tokens_n{n}_s{seed}"
-                if own in runs and side == args.areas[0]:
-                    row["trained_at_this_n"] = evaluated(own, overrides)["policy"]
+                if own in plan["runs"] and side == args.areas[0]:
+                    trained_here = evaluated(own, overrides)
+                    if trained_here is not None:
+                        row["trained_at_this_n"] = trained_here["policy"]
                 results["rows"].append(row)
         flat = {"env.layout": "resample", **area_overrides(args.areas[0])}
-        row = {"seed": seed, "eval_n": source, "area_m": args.areas[0], "trained": "flat_fixed"}
-        results["rows"].append({**row, **evaluated(f"flat_fixed_s{seed}", flat)})
-        results["rows"][-1]["on_its_training_layout"] = evaluated(f"flat_fixed_s{seed}", {})["policy"]
+        new_layouts, own_layout = evaluated(f"flat_fixed_s{seed}", flat), evaluated(f"flat_fixed_s{seed}", {})
+        if new_layouts is not None:
+            row = {"seed": seed, "eval_n": source, "area_m": args.areas[0], "trained": "flat_fixed", **new_layouts}
+            if own_layout is not None:
+                row["on_its_training_layout"] = own_layout["policy"]
+            results["rows"].append(row)
+    results["pending"] = sorted(pending)
     return results
 
 
@@ -265,6 +299,8 @@ def interval(rows: list[dict[str, Any]], key: str = "per_episode") -> str:
 def report(results: dict[str, Any], figure: Path) -> None:
     """The study's table (printed, markdown) and its figure, from the JSON record."""
     rows = results["rows"]
+    if results.get("pending"):
+        print(f"Part-way: not in the store yet: {', '.join(results['pending'])}.\n")
     print("| training run | frames | updates | training s | stopped by | its own held-out evaluation |")
     print("|---|---:|---:|---:|---|---:|")
     for name, run in sorted(results.get("runs", {}).items()):
@@ -298,6 +334,9 @@ def report(results: dict[str, Any], figure: Path) -> None:
     import matplotlib.pyplot as plt
 
     token_rows = [r for r in rows if r["trained"].startswith("tokens")]
+    if not token_rows:
+        print(f"no token policy's evaluation is in the store yet: {figure} not drawn")
+        return
     areas = sorted({r["area_m"] for r in token_rows})
     fig, axes = plt.subplots(1, len(areas), figsize=(5.2 * len(areas), 4), squeeze=False, sharey=True)
     for ax, side in zip(axes[0], areas):

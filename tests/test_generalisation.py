@@ -214,3 +214,14 @@ def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_p
     again = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert json.loads(out.read_text())["rows"] == rows
+
+    # Part-way, from the store alone: a run it lacks is named and its cells left out, nothing trains.
+    (store / "tokens_n6_s0.json").unlink()
+    part = run_cli("experiments.transfer_study", [*args, "--store-only"], cwd=REPO, timeout=300)
+    assert part.returncode == 0, part.stderr[-3000:]
+    partial = json.loads(out.read_text())
+    assert partial["pending"] == ["tokens_n6_s0"] and "not in the store yet: tokens_n6_s0" in part.stdout
+    assert set(partial["runs"]) == {"tokens_n4_s0", "flat_fixed_s0"}
+    without_n6 = [{k: v for k, v in r.items() if not (k == "trained_at_this_n" and r["eval_n"] == 6)} for r in rows]
+    assert partial["rows"] == without_n6 and partial["rows"] != rows
+    assert not (tmp_path / "work" / "runs").exists() and not (store / "tokens_n6_s0.json").exists()
