@@ -225,3 +225,36 @@ def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_p
     without_n6 = [{k: v for k, v in r.items() if not (k == "trained_at_this_n" and r["eval_n"] == 6)} for r in rows]
     assert partial["rows"] == without_n6 and partial["rows"] != rows
     assert not (tmp_path / "work" / "runs").exists() and not (store / "tokens_n6_s0.json").exists()
+
+
+@pytest.mark.slow
+def test_the_committed_transfer_results_are_rendered_from_the_store(tmp_path):
+    """experiments/results/transfer_study.json and the plateau tables of docs/generalisation.md are
+    what ``--store-only`` renders from the committed records; nothing trains or evaluates here."""
+    import re
+
+    out, work = tmp_path / "transfer.json", tmp_path / "work"
+    result = run_cli(
+        "experiments.transfer_study", ["--store-only", "--work-dir", str(work), "--out", str(out)], cwd=REPO
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rendered, committed = (
+        json.loads(out.read_text()),
+        json.loads((REPO / "experiments/results/transfer_study.json").read_text()),
+    )
+    assert {k: v for k, v in rendered.items() if k != "command"} == {
+        k: v for k, v in committed.items() if k != "command"
+    }
+    assert not (work / "runs").exists()
+    # Every signed number of the page's plateau section is one a report prints: this study's, or
+    # the earlier 600-s study's that it is compared with (its JSON redrawn in a scratch folder).
+    earlier = tmp_path / "600s.json"
+    earlier.write_text((REPO / "experiments/results/transfer_study_600s.json").read_text())
+    earlier_report = run_cli("experiments.transfer_study", ["--report", "--out", str(earlier)], cwd=REPO)
+    assert earlier_report.returncode == 0, earlier_report.stderr[-3000:]
+    page = (REPO / "docs/generalisation.md").read_text()
+    section = page[page.index("### At the plateau") : page.index("### The earlier 600-s study")]
+    signed = re.compile(r"[+−-]\d+\.\d")
+    printed = {s.replace("-", "−") for s in signed.findall(result.stdout + earlier_report.stdout)}
+    quoted = {s.replace("-", "−") for s in signed.findall(section)}
+    assert len(quoted) > 40 and quoted <= printed, sorted(quoted - printed)
