@@ -122,6 +122,7 @@ def transfer_evaluation(
             "env": env_overrides,
             "episodes": episodes,
             "seed": EVAL_SEED,
+            "checkpoint": plan["eval"]["checkpoint"],
             "planner": plan.get("planner", False),
         }
     )
@@ -137,7 +138,14 @@ def transfer_evaluation(
         raise SystemExit(f"{path} is missing and so is the run folder {run_dir} it would be evaluated from")
     planner = bool(plan.get("planner", False))
     result = evaluate_run(
-        EvaluateConfig(run_dir=str(run_dir), episodes=episodes, seed=EVAL_SEED, planner=planner), env_overrides
+        EvaluateConfig(
+            run_dir=str(run_dir),
+            checkpoint=plan["eval"]["checkpoint"],
+            episodes=episodes,
+            seed=EVAL_SEED,
+            planner=planner,
+        ),
+        env_overrides,
     )
     record = {
         "study": plan["study"],
@@ -146,6 +154,7 @@ def transfer_evaluation(
         "golden": trained["golden"],
         "commit": plan["commit"],
         "env_overrides": env_overrides,
+        "checkpoint": plan["eval"]["checkpoint"],
         "policy": result["metrics"][OBJECTIVE],
         "fairness": result["metrics"]["eval/fairness"],
         "collected_share": result["metrics"]["eval/data_bits"] / max(result["metrics"]["eval/generated_bits"], 1.0),

@@ -206,6 +206,11 @@ def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_p
     evaluations = sorted(p.name for p in (store / "evaluations").glob("*.json"))
     # the source at 2 N × 2 areas (its own N at 400 m is also its "trained at this N"), N=6 at its own N, the flat policy twice
     assert len(evaluations) == 7 and "flat_fixed_s0__own.json" in evaluations
+    # Scored at the checkpoint the plan names, as the run's own held-out score is (not the best one).
+    plan = json.loads((tmp_path / "work" / "plan.json").read_text())
+    assert plan["eval"]["checkpoint"] == "latest"
+    for name in evaluations:
+        assert json.loads((store / "evaluations" / name).read_text())["checkpoint"] == "latest", name
 
     # Started again, every run and every evaluation comes from the store: the work folder can go.
     import shutil
@@ -246,6 +251,12 @@ def test_the_committed_transfer_results_are_rendered_from_the_store(tmp_path):
         k: v for k, v in committed.items() if k != "command"
     }
     assert not (work / "runs").exists()
+    # Two code paths, one policy: a token run scored at its own N and area by the transfer
+    # evaluation is the held-out score its study job recorded (same checkpoint, episodes and seed).
+    at_own_n = [(r["eval_n"], r["seed"], r["trained_at_this_n"]) for r in committed["rows"] if "trained_at_this_n" in r]
+    assert at_own_n
+    for n, seed, score in at_own_n:
+        assert score == pytest.approx(committed["runs"][f"tokens_n{n}_s{seed}"]["eval_reward"], abs=1e-9)
     # Every signed number of the page's plateau section is one a report prints: this study's, or
     # the earlier 600-s study's that it is compared with (its JSON redrawn in a scratch folder).
     earlier = tmp_path / "600s.json"
