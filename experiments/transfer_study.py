@@ -232,11 +232,11 @@ def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
         record = read_record(store / f"{name}.json")
         key = run_key(compose_train_config(spec["overrides"]))
         reason = stale_reason(record, key=key, golden=plan["golden"][spec["variant"]])
-        if reason is not None and args.store_only:
+        if reason is not None:
+            if not args.store_only:
+                raise SystemExit(f"{name} has no current record in {store}: {reason}")
             pending.add(name)
             continue
-        if reason is not None:
-            raise SystemExit(f"{name} has no current record in {store}: {reason}")
         assert record is not None
         runs[name] = {
             "frames": record["frames"],
@@ -256,10 +256,11 @@ def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
 
     def evaluated(run: str, overrides: dict[str, Any]) -> dict[str, Any] | None:
         """The cell's scores, or None (and ``run``'s evaluation pending) where the store cannot give them."""
-        record = None if run in pending else transfer_evaluation(plan, run, overrides, store_only=args.store_only)
+        if run in pending:
+            return None
+        record = transfer_evaluation(plan, run, overrides, store_only=args.store_only)
         if record is None:
-            if run not in pending:
-                pending.add(f"{run}__{evaluation_slug(overrides)}")
+            pending.add(f"{run}__{evaluation_slug(overrides)}")
             return None
         return {
             "policy": record["policy"],
