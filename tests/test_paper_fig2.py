@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 from conftest import REPO, run_cli
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
@@ -143,6 +144,7 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
         assert record["stopped"] == "plateau" and record["frames"] == record["curve"]["frames"][-1]
         assert len(record["curve"]["frames"]) == len(record["curve"]["train_s"]) == 2
         assert record["commit"] and record["golden"] and record["config"]["seed"] == record["seed"]
+        assert record["platform"]["aten_kernels"] == torch.backends.cpu.get_cpu_capability()
     for policy_id in policies:
         assert (out / "trajectories" / f"{policy_id}.png").exists()
     assert len(results["learning_curves"]["steps"]) == 10 and set(results["learning_curves"]["policies"]) == {

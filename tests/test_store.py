@@ -4,6 +4,7 @@ Hydra's launchers (submitit's local executor here, as on a SLURM cluster)."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -12,7 +13,7 @@ from conftest import REPO, TINY, TINY_ALGO, wait_for_checkpoint_past
 
 from uavbls.checkpoint import load_checkpoint, manifest_path
 from uavbls.compose import compose_train_config
-from uavbls.golden import GOLDEN_FILE, fingerprint, golden_numbers, read_golden
+from uavbls.golden import GOLDEN_FILE, GoldenKernelsUnavailable, fingerprint, golden_numbers, read_golden
 from uavbls.store import NON_DEFINING, read_record, read_study, run_key, stale_reason, write_record
 from uavbls.study import dispatch, write_plan
 
@@ -62,10 +63,33 @@ def test_the_golden_runs_give_the_committed_fingerprints(learner):
     """A change that moves a tiny run's numbers fails here. If it was meant, run
     ``python -m uavbls.golden --write`` and commit: the studies then retrain that learner."""
     entry = read_golden()["learners"][learner]
-    assert fingerprint(entry["overrides"]) == entry["fingerprint"], (
+    try:
+        now = fingerprint(entry["overrides"])
+    except GoldenKernelsUnavailable as reason:
+        pytest.skip(str(reason))
+    assert now == entry["fingerprint"], (
         f"{learner}'s golden run moved: its records in the store are retired once {GOLDEN_FILE.name} is rewritten "
         "(python -m uavbls.golden --write)"
     )
+
+
+@pytest.mark.slow
+def test_a_golden_fingerprint_does_not_depend_on_the_kernels_of_the_calling_process():
+    """torch picks vector kernels by the CPU, and a tiny run's numbers move with them: a process
+    on unvectorised kernels still gets the committed fingerprint, from a child on AVX2 ones."""
+    entry = read_golden()["learners"]["ppo"]
+    script = "import json, sys\nfrom uavbls.golden import fingerprint\nprint(fingerprint(json.loads(sys.argv[1])))"
+    parent = subprocess.run(
+        [sys.executable, "-c", script, json.dumps(entry["overrides"])],
+        env={**os.environ, "ATEN_CPU_CAPABILITY": "default"},
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
+    if parent.returncode != 0 and "GoldenKernelsUnavailable" in parent.stderr:
+        pytest.skip(parent.stderr.strip().splitlines()[-1])
+    assert parent.returncode == 0, parent.stderr[-3000:]
+    assert parent.stdout.strip().splitlines()[-1] == entry["fingerprint"]
 
 
 def test_a_run_gives_the_same_numbers_on_a_loaded_machine():

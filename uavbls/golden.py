@@ -1,9 +1,9 @@
 """Golden runs: a tiny training run per learner whose numbers, hashed, say whether code moved them.
 
 ``python -m uavbls.golden`` trains each learner of ``experiments/results/store/golden.json`` for a
-few hundred frames of a 4-sensor env, on the paper's state and on the rich one, with one thread,
-and hashes every logged number (timings excluded) and the final evaluation. A refactor leaves
-each fingerprint bit-identical; a change that moves a number changes its learner's fingerprint,
+few hundred frames of a 4-sensor env, on the paper's state and on the rich one, with one thread
+and AVX2 kernels, and hashes every logged number (timings excluded) and the final evaluation.
+A refactor leaves each fingerprint bit-identical on any x86-64 machine; a change that moves a number changes its learner's fingerprint,
 which retires that learner's records in the results store (``uavbls.store``). The test suite
 recomputes them (tests/test_store.py) and fails on a moved one; after a deliberate change,
 ``python -m uavbls.golden --write`` commits the new fingerprints and the studies retrain what moved.
@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -53,6 +55,18 @@ SETTINGS_BY_ALGO = {
     "default": ["algo.frames_per_batch=32", "algo.batch_size=32", "algo.init_random_frames=64"],
 }
 OBSERVATIONS = ("paper", "rich")
+# The CPU kernels every fingerprint is taken with. torch, MKL and oneDNN each pick vector kernels
+# by the CPU (AVX2, AVX512, ...), and the same tiny run comes out a few ulps apart on each set,
+# which the hash sees; AVX2 is the set every x86-64 server of the last decade runs. Each library
+# reads its variable once, at its first kernel, so a fingerprint is taken in a child process.
+# Never change these either: every record would retire.
+GOLDEN_KERNELS = "AVX2"
+GOLDEN_KERNEL_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2"}
+KERNELS_UNAVAILABLE = 3  # the child's exit status where this machine cannot run GOLDEN_KERNELS
+
+
+class GoldenKernelsUnavailable(RuntimeError):
+    """This machine's torch cannot run the kernels the fingerprints were taken with."""
 
 
 def algo_of(overrides: list[str]) -> str:
@@ -80,7 +94,30 @@ def golden_numbers(overrides: list[str], observation: str) -> dict[str, Any]:
 
 
 def fingerprint(overrides: list[str]) -> str:
-    """The learner's fingerprint: the hash of its tiny runs' numbers on both states."""
+    """The learner's fingerprint: the hash of its tiny runs' numbers on both states, taken in a
+    child process pinned to ``GOLDEN_KERNELS`` (``GOLDEN_KERNEL_ENV``)."""
+    child = subprocess.run(
+        [sys.executable, "-m", "uavbls.golden", "--overrides", json.dumps(overrides)],
+        env={**os.environ, **GOLDEN_KERNEL_ENV},
+        capture_output=True,
+        text=True,
+    )
+    if child.returncode == KERNELS_UNAVAILABLE:
+        raise GoldenKernelsUnavailable(child.stderr.strip().splitlines()[-1])
+    if child.returncode != 0:
+        raise RuntimeError(f"the golden run of {overrides} failed in its child process:\n{child.stderr[-4000:]}")
+    return child.stdout.strip().splitlines()[-1]
+
+
+def fingerprint_here(overrides: list[str]) -> str:
+    """``fingerprint`` in this process, which must run ``GOLDEN_KERNELS``."""
+    kernels = torch.backends.cpu.get_cpu_capability()
+    pinned = all(os.environ.get(name) == value for name, value in GOLDEN_KERNEL_ENV.items())
+    if kernels != GOLDEN_KERNELS or not pinned:
+        raise GoldenKernelsUnavailable(
+            f"golden fingerprints are taken with {GOLDEN_KERNELS} kernels ({GOLDEN_KERNEL_ENV}) and this process "
+            f"runs torch's {kernels} ones{'' if pinned else ' unpinned'}: they cannot be recomputed here"
+        )
     return digest({observation: golden_numbers(overrides, observation) for observation in OBSERVATIONS})
 
 
@@ -98,7 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", action="store_true", help="write the recomputed fingerprints to the golden file")
     parser.add_argument("--file", type=Path, default=GOLDEN_FILE)
     parser.add_argument("learners", nargs="*", help="learners to recompute (default: all in the file)")
+    parser.add_argument("--overrides", help="print only the fingerprint of these overrides (a JSON list)")
     args = parser.parse_args(argv)
+    if args.overrides is not None:
+        return print_one(json.loads(args.overrides))
     golden = read_golden(args.file)
     moved = []
     for name, entry in golden["learners"].items():
@@ -114,6 +154,17 @@ def main(argv: list[str] | None = None) -> int:
         args.file.write_text(json.dumps(golden, indent=1) + "\n")
         print(f"wrote {args.file}: the records of {moved or 'no learner'} are retired")
     return 1 if moved and not args.write else 0
+
+
+def print_one(overrides: list[str]) -> int:
+    """The child process of ``fingerprint``: the fingerprint on stdout, or exit
+    ``KERNELS_UNAVAILABLE`` where torch cannot run ``GOLDEN_KERNELS`` (ARM, x86 before AVX2)."""
+    try:
+        print(fingerprint_here(overrides))
+    except GoldenKernelsUnavailable as reason:
+        print(reason, file=sys.stderr)
+        return KERNELS_UNAVAILABLE
+    return 0
 
 
 if __name__ == "__main__":

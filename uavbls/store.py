@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -91,6 +92,24 @@ def git_commit(repo: Path) -> str:
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if dirty else "")
+
+
+def compute_platform() -> dict[str, Any]:
+    """What a record's numbers were computed with, beyond its config and commit: torch, MKL and
+    oneDNN pick vector kernels by the CPU, and a run comes out a few ulps apart on each set
+    (``uavbls.golden`` pins them for its fingerprints; a study run takes the machine's own)."""
+    import torch
+
+    return {
+        "machine": platform.machine(),
+        "torch": torch.__version__,
+        "aten_kernels": torch.backends.cpu.get_cpu_capability(),
+        "kernel_env": {
+            name: os.environ[name]
+            for name in ("ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS", "ONEDNN_MAX_CPU_ISA")
+            if name in os.environ
+        },
+    }
 
 
 def read_record(path: Path) -> dict[str, Any] | None:
