@@ -46,7 +46,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from uavbls.baselines import make_baseline
 from uavbls.compose import compose_config, compose_train_config
 from uavbls.envs import UavBlsEnv
-from uavbls.golden import GOLDEN_FILE, read_golden
+from uavbls.golden import GOLDEN_FILE, pinned_call, read_golden
 from uavbls.launch import LAUNCHERS
 from uavbls.plots import plot_trajectory
 from uavbls.scoring import evaluate, reward_upper_bound
@@ -296,7 +296,13 @@ def study_env(cfg: Fig2Config, records: dict[str, dict[str, Any]]) -> dict[str, 
 
 @functools.cache  # a function of the code alone: every store block a render reads shares it
 def baseline_fingerprint() -> str:
-    """The numbers of a short Tour and Greedy on a tiny env: a change to the env or the baselines moves it."""
+    """The numbers of a short Tour and Greedy on a tiny env, on the golden runs' pinned CPU kernels
+    (scalar kernels move them): a change to the env or the baselines moves it."""
+    return pinned_call("experiments.paper_fig2:baseline_fingerprint_here")
+
+
+def baseline_fingerprint_here() -> str:
+    """``baseline_fingerprint`` in this process."""
     from uavbls.envs.config import AreaConfig, EnvConfig
 
     env = UavBlsEnv(EnvConfig(n_sensors=4, horizon_slots=20, area=AreaConfig()), batch_size=2, seed=0)

@@ -74,11 +74,18 @@ def test_the_golden_runs_give_the_committed_fingerprints(learner):
 
 
 @pytest.mark.slow
-def test_a_golden_fingerprint_does_not_depend_on_the_kernels_of_the_calling_process():
-    """torch picks vector kernels by the CPU, and a tiny run's numbers move with them: a process
-    on unvectorised kernels still gets the committed fingerprint, from a child on AVX2 ones."""
+def test_the_fingerprints_do_not_depend_on_the_kernels_of_the_calling_process():
+    """torch picks vector kernels by the CPU, and a tiny run's numbers move with them (scalar
+    kernels move the baselines' too): a process on unvectorised kernels still gets the committed
+    fingerprints, a learner's and the baselines', from a child pinned to AVX2 ones."""
     entry = read_golden()["learners"]["ppo"]
-    script = "import json, sys\nfrom uavbls.golden import fingerprint\nprint(fingerprint(json.loads(sys.argv[1])))"
+    baseline_record = read_record(
+        REPO / "experiments" / "results" / "store" / "paper_fig2-converged-paper" / "baseline_tour.json"
+    )
+    script = (
+        "import json, sys\nfrom uavbls.golden import fingerprint\nfrom experiments.paper_fig2 import baseline_fingerprint\n"
+        "print(fingerprint(json.loads(sys.argv[1])), baseline_fingerprint())"
+    )
     parent = subprocess.run(
         [sys.executable, "-c", script, json.dumps(entry["overrides"])],
         env={**os.environ, "ATEN_CPU_CAPABILITY": "default"},
@@ -89,7 +96,7 @@ def test_a_golden_fingerprint_does_not_depend_on_the_kernels_of_the_calling_proc
     if parent.returncode != 0 and "GoldenKernelsUnavailable" in parent.stderr:
         pytest.skip(parent.stderr.strip().splitlines()[-1])
     assert parent.returncode == 0, parent.stderr[-3000:]
-    assert parent.stdout.strip().splitlines()[-1] == entry["fingerprint"]
+    assert parent.stdout.strip().splitlines()[-1].split() == [entry["fingerprint"], baseline_record["golden"]]
 
 
 def test_a_run_gives_the_same_numbers_on_a_loaded_machine():

@@ -12,6 +12,7 @@ recomputes them (tests/test_store.py) and fails on a moved one; after a delibera
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import subprocess
@@ -94,31 +95,47 @@ def golden_numbers(overrides: list[str], observation: str) -> dict[str, Any]:
 
 
 def fingerprint(overrides: list[str]) -> str:
-    """The learner's fingerprint: the hash of its tiny runs' numbers on both states, taken in a
-    child process pinned to ``GOLDEN_KERNELS`` (``GOLDEN_KERNEL_ENV``)."""
+    """The learner's fingerprint: the hash of its tiny runs' numbers on both states, taken on
+    ``GOLDEN_KERNELS``."""
+    return pinned_call("uavbls.golden:fingerprint_here", overrides)
+
+
+def fingerprint_here(overrides: list[str]) -> str:
+    """``fingerprint`` in this process, which ``pinned_call`` has pinned."""
+    return digest({observation: golden_numbers(overrides, observation) for observation in OBSERVATIONS})
+
+
+def pinned_call(function: str, *args: Any) -> str:
+    """``function(*args)`` (``"module:name"``, JSON arguments, a ``str`` result) in a child process
+    pinned to ``GOLDEN_KERNELS``: every fingerprint of the code is taken this way."""
     child = subprocess.run(
-        [sys.executable, "-m", "uavbls.golden", "--overrides", json.dumps(overrides)],
+        [sys.executable, "-m", "uavbls.golden", "--call", function, json.dumps(args)],
         env={**os.environ, **GOLDEN_KERNEL_ENV},
+        cwd=REPO,  # experiments/ imports from a clone
         capture_output=True,
         text=True,
     )
     if child.returncode == KERNELS_UNAVAILABLE:
         raise GoldenKernelsUnavailable(child.stderr.strip().splitlines()[-1])
     if child.returncode != 0:
-        raise RuntimeError(f"the golden run of {overrides} failed in its child process:\n{child.stderr[-4000:]}")
+        raise RuntimeError(f"{function}{tuple(args)} failed in its pinned child process:\n{child.stderr[-4000:]}")
     return child.stdout.strip().splitlines()[-1]
 
 
-def fingerprint_here(overrides: list[str]) -> str:
-    """``fingerprint`` in this process, which must run ``GOLDEN_KERNELS``."""
+def call_pinned_here(function: str, args: list[Any]) -> int:
+    """The child of ``pinned_call``: the result on stdout's last line, or exit
+    ``KERNELS_UNAVAILABLE`` where torch cannot run ``GOLDEN_KERNELS`` (ARM, x86 before AVX2)."""
     kernels = torch.backends.cpu.get_cpu_capability()
-    pinned = all(os.environ.get(name) == value for name, value in GOLDEN_KERNEL_ENV.items())
-    if kernels != GOLDEN_KERNELS or not pinned:
-        raise GoldenKernelsUnavailable(
-            f"golden fingerprints are taken with {GOLDEN_KERNELS} kernels ({GOLDEN_KERNEL_ENV}) and this process "
-            f"runs torch's {kernels} ones{'' if pinned else ' unpinned'}: they cannot be recomputed here"
+    if kernels != GOLDEN_KERNELS or any(os.environ.get(name) != value for name, value in GOLDEN_KERNEL_ENV.items()):
+        print(
+            f"fingerprints are taken on {GOLDEN_KERNELS} kernels ({GOLDEN_KERNEL_ENV}) and this machine's torch "
+            f"runs {kernels} ones under them: they cannot be recomputed here",
+            file=sys.stderr,
         )
-    return digest({observation: golden_numbers(overrides, observation) for observation in OBSERVATIONS})
+        return KERNELS_UNAVAILABLE
+    module, name = function.split(":")
+    print(getattr(importlib.import_module(module), name)(*args))
+    return 0
 
 
 def read_golden(path: Path = GOLDEN_FILE) -> dict[str, Any]:
@@ -135,10 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", action="store_true", help="write the recomputed fingerprints to the golden file")
     parser.add_argument("--file", type=Path, default=GOLDEN_FILE)
     parser.add_argument("learners", nargs="*", help="learners to recompute (default: all in the file)")
-    parser.add_argument("--overrides", help="print only the fingerprint of these overrides (a JSON list)")
+    parser.add_argument("--call", nargs=2, metavar=("MODULE:FUNCTION", "ARGS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    if args.overrides is not None:
-        return print_one(json.loads(args.overrides))
+    if args.call is not None:  # the child process of pinned_call
+        return call_pinned_here(args.call[0], json.loads(args.call[1]))
     golden = read_golden(args.file)
     moved = []
     for name, entry in golden["learners"].items():
@@ -154,17 +171,6 @@ def main(argv: list[str] | None = None) -> int:
         args.file.write_text(json.dumps(golden, indent=1) + "\n")
         print(f"wrote {args.file}: the records of {moved or 'no learner'} are retired")
     return 1 if moved and not args.write else 0
-
-
-def print_one(overrides: list[str]) -> int:
-    """The child process of ``fingerprint``: the fingerprint on stdout, or exit
-    ``KERNELS_UNAVAILABLE`` where torch cannot run ``GOLDEN_KERNELS`` (ARM, x86 before AVX2)."""
-    try:
-        print(fingerprint_here(overrides))
-    except GoldenKernelsUnavailable as reason:
-        print(reason, file=sys.stderr)
-        return KERNELS_UNAVAILABLE
-    return 0
 
 
 if __name__ == "__main__":
