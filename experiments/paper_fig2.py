@@ -46,7 +46,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from uavbls.baselines import make_baseline
 from uavbls.compose import compose_config, compose_train_config
 from uavbls.envs import UavBlsEnv
-from uavbls.golden import GOLDEN_FILE, pinned_call, read_golden
+from uavbls.golden import GOLDEN_FILE, GoldenKernelsUnavailable, pinned_call, read_golden
 from uavbls.launch import LAUNCHERS
 from uavbls.plots import plot_trajectory
 from uavbls.scoring import evaluate, reward_upper_bound
@@ -316,6 +316,16 @@ def baseline_fingerprint_here() -> str:
     return digest(scores)
 
 
+def checkable_baseline_fingerprint() -> str | None:
+    """``baseline_fingerprint``, or None on a CPU that cannot take it (logged): a report then reads
+    the stored baseline records unchecked, while evaluating a baseline needs the fingerprint."""
+    try:
+        return baseline_fingerprint()
+    except GoldenKernelsUnavailable as reason:
+        log.warning("%s; the stored baseline records are read unchecked", reason)
+        return None
+
+
 def baseline_settings(env: UavBlsEnv, name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
     policy = make_baseline(name, env, **kwargs)
     settings = getattr(policy, "settings", None)
@@ -325,7 +335,7 @@ def baseline_settings(env: UavBlsEnv, name: str, kwargs: dict[str, Any]) -> dict
 def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *, train: bool) -> dict[str, Any]:
     """Each baseline's record (per seed for a seeded one) on the study's held-out episodes."""
     typed = typed_env(env_config)
-    fingerprint = baseline_fingerprint()
+    fingerprint = baseline_fingerprint() if train else checkable_baseline_fingerprint()
     env = UavBlsEnv(typed, batch_size=cfg.eval_episodes, seed=0)
     results: dict[str, list[dict[str, Any]]] = {}
     for baseline_id, spec in cfg.baselines.items():

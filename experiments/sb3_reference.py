@@ -172,11 +172,12 @@ def current(cfg: Any, seed: int, record: dict[str, Any]) -> str | None:
     """Why ``record`` does not stand for SB3's PPO on ``seed`` of study ``cfg`` today (None: it
     does): made under other rules, or before a change to the env or the baselines' code moved
     their numbers (``paper_fig2.baseline_fingerprint``). Needs no SB3 (the docs check it in CI)."""
-    from experiments.paper_fig2 import baseline_fingerprint
+    from experiments.paper_fig2 import checkable_baseline_fingerprint
 
     if record["config"].get("rules") != dataclasses.asdict(study_rules(cfg, seed)):
         return "made under other rules (env, episodes, cadence, plateau or cap)"
-    if record.get("golden") != baseline_fingerprint():
+    fingerprint = checkable_baseline_fingerprint()
+    if fingerprint is not None and record.get("golden") != fingerprint:
         return f"retired: the env or the baselines moved (fingerprint {record.get('golden')})"
     return None
 

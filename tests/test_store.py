@@ -13,7 +13,16 @@ from conftest import REPO, TINY, TINY_ALGO, wait_for_checkpoint_past
 
 from uavbls.checkpoint import load_checkpoint, manifest_path
 from uavbls.compose import compose_train_config
-from uavbls.golden import GOLDEN_FILE, GoldenKernelsUnavailable, fingerprint, golden_numbers, read_golden
+from uavbls.golden import (
+    GOLDEN_FILE,
+    GOLDEN_KERNEL_ENV,
+    GoldenKernelsUnavailable,
+    fingerprint,
+    golden_kernels_supported,
+    golden_numbers,
+    pinned_call,
+    read_golden,
+)
 from uavbls.store import NON_DEFINING, read_record, read_study, run_key, stale_reason, write_record
 from uavbls.study import dispatch, write_plan
 
@@ -97,6 +106,34 @@ def test_the_fingerprints_do_not_depend_on_the_kernels_of_the_calling_process():
         pytest.skip(parent.stderr.strip().splitlines()[-1])
     assert parent.returncode == 0, parent.stderr[-3000:]
     assert parent.stdout.strip().splitlines()[-1].split() == [entry["fingerprint"], baseline_record["golden"]]
+
+
+def test_a_pinned_child_refuses_to_answer_on_unpinned_kernels():
+    """The child checks its pin: without it, it names the variables instead of printing a
+    fingerprint of other kernels (which a test would compare, and fail on, or worse, skip)."""
+    unpinned = {name: value for name, value in os.environ.items() if name not in GOLDEN_KERNEL_ENV}
+    command = [sys.executable, "-m", "uavbls.golden", "--call", "os:getcwd", "[]"]
+    refused = subprocess.run(command, env=unpinned, capture_output=True, text=True, cwd=REPO)
+    assert refused.returncode == 1 and "ATEN_CPU_CAPABILITY" in refused.stderr and "pinned result" not in refused.stdout
+    if golden_kernels_supported():
+        assert pinned_call("os:getcwd") == str(REPO)
+
+
+def test_a_cpu_without_the_golden_kernels_reports_from_the_store_unchecked(monkeypatch):
+    """ARM or an x86 CPU before AVX2: fingerprints cannot be taken there, which is said by name;
+    a report still reads the committed baseline records, while evaluating a baseline refuses."""
+    from experiments import paper_fig2
+
+    monkeypatch.setattr("uavbls.golden.golden_kernels_supported", lambda: False)
+    paper_fig2.baseline_fingerprint.cache_clear()
+    with pytest.raises(GoldenKernelsUnavailable, match="cannot be recomputed here"):
+        pinned_call("os:getcwd")
+    cfg = paper_fig2.compose_fig2(["profile=converged", "observation=paper"])
+    env = paper_fig2.study_env(cfg, {})
+    records = paper_fig2.baseline_records(cfg, env, paper_fig2.store_folder(cfg), train=False)
+    assert set(records) == set(cfg.baselines) and all(records.values())
+    with pytest.raises(GoldenKernelsUnavailable):
+        paper_fig2.baseline_records(cfg, env, paper_fig2.store_folder(cfg), train=True)
 
 
 def test_a_run_gives_the_same_numbers_on_a_loaded_machine():

@@ -2,9 +2,10 @@
 
 ``python -m uavbls.golden`` trains each learner of ``experiments/results/store/golden.json`` for a
 few hundred frames of a 4-sensor env, on the paper's state and on the rich one, with one thread
-and AVX2 kernels, and hashes every logged number (timings excluded) and the final evaluation.
-A refactor leaves each fingerprint bit-identical on any x86-64 machine; a change that moves a number changes its learner's fingerprint,
-which retires that learner's records in the results store (``uavbls.store``). The test suite
+and pinned AVX2 kernels, and hashes every logged number (timings excluded) and the final
+evaluation. A refactor leaves each fingerprint bit-identical; a change that moves a number
+changes its learner's fingerprint, which retires that learner's records in the results store
+(``uavbls.store``). The test suite
 recomputes them (tests/test_store.py) and fails on a moved one; after a deliberate change,
 ``python -m uavbls.golden --write`` commits the new fingerprints and the studies retrain what moved.
 """
@@ -15,6 +16,7 @@ import argparse
 import importlib
 import json
 import os
+import platform
 import subprocess
 import sys
 import tempfile
@@ -58,16 +60,16 @@ SETTINGS_BY_ALGO = {
 OBSERVATIONS = ("paper", "rich")
 # The CPU kernels every fingerprint is taken with. torch, MKL and oneDNN each pick vector kernels
 # by the CPU (AVX2, AVX512, ...), and the same tiny run comes out a few ulps apart on each set,
-# which the hash sees; AVX2 is the set every x86-64 server of the last decade runs. Each library
-# reads its variable once, at its first kernel, so a fingerprint is taken in a child process.
-# Never change these either: every record would retire.
+# which the hash sees; AVX2 is the widest set that x86-64 servers of the last decade share. Each
+# library reads its variable once, at its first kernel, so a fingerprint is taken in a child
+# process. Never change these either: every record would retire.
 GOLDEN_KERNELS = "AVX2"
 GOLDEN_KERNEL_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2"}
-KERNELS_UNAVAILABLE = 3  # the child's exit status where this machine cannot run GOLDEN_KERNELS
+RESULT_PREFIX = "pinned result: "  # marks the child's answer among whatever else it prints
 
 
 class GoldenKernelsUnavailable(RuntimeError):
-    """This machine's torch cannot run the kernels the fingerprints were taken with."""
+    """This machine's CPU cannot run the kernels the fingerprints are taken with."""
 
 
 def algo_of(overrides: list[str]) -> str:
@@ -101,40 +103,58 @@ def fingerprint(overrides: list[str]) -> str:
 
 
 def fingerprint_here(overrides: list[str]) -> str:
-    """``fingerprint`` in this process, which ``pinned_call`` has pinned."""
+    """``fingerprint`` in this process: only meaningful in ``pinned_call``'s child."""
     return digest({observation: golden_numbers(overrides, observation) for observation in OBSERVATIONS})
+
+
+def golden_kernels_supported() -> bool:
+    """Whether this CPU runs ``GOLDEN_KERNELS``: an x86-64 one with AVX2 (torch reads its flags;
+    ``ATEN_CPU_CAPABILITY`` would let an older one ask for AVX2 and die of an illegal instruction)."""
+    return platform.machine().lower() in ("x86_64", "amd64") and bool(torch.cpu._is_avx2_supported())
 
 
 def pinned_call(function: str, *args: Any) -> str:
     """``function(*args)`` (``"module:name"``, JSON arguments, a ``str`` result) in a child process
-    pinned to ``GOLDEN_KERNELS``: every fingerprint of the code is taken this way."""
+    pinned to ``GOLDEN_KERNELS`` with one torch thread: every fingerprint of the code is taken so."""
+    if not golden_kernels_supported():
+        raise GoldenKernelsUnavailable(
+            f"fingerprints are taken on {GOLDEN_KERNELS} kernels, which this {platform.machine()} CPU does not run: "
+            "they cannot be recomputed here"
+        )
+    # The child imports this checkout, as the caller does (a clone's experiments/ is no package).
+    path = os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))
     child = subprocess.run(
         [sys.executable, "-m", "uavbls.golden", "--call", function, json.dumps(args)],
-        env={**os.environ, **GOLDEN_KERNEL_ENV},
-        cwd=REPO,  # experiments/ imports from a clone
+        env={**os.environ, **GOLDEN_KERNEL_ENV, "PYTHONPATH": path},
+        cwd=REPO,
         capture_output=True,
         text=True,
     )
-    if child.returncode == KERNELS_UNAVAILABLE:
-        raise GoldenKernelsUnavailable(child.stderr.strip().splitlines()[-1])
-    if child.returncode != 0:
-        raise RuntimeError(f"{function}{tuple(args)} failed in its pinned child process:\n{child.stderr[-4000:]}")
-    return child.stdout.strip().splitlines()[-1]
+    answers = [line.removeprefix(RESULT_PREFIX) for line in child.stdout.splitlines() if line.startswith(RESULT_PREFIX)]
+    if child.returncode != 0 or len(answers) != 1:
+        raise RuntimeError(
+            f"{function} with arguments {json.dumps(args)} failed in its pinned child process "
+            f"(exit status {child.returncode}):\n{child.stderr[-4000:]}"
+        )
+    return answers[0]
 
 
-def call_pinned_here(function: str, args: list[Any]) -> int:
-    """The child of ``pinned_call``: the result on stdout's last line, or exit
-    ``KERNELS_UNAVAILABLE`` where torch cannot run ``GOLDEN_KERNELS`` (ARM, x86 before AVX2)."""
+def run_pinned_child(function: str, args: list[Any]) -> int:
+    """The child process of ``pinned_call``: checks that its kernels are pinned, then prints the result."""
     kernels = torch.backends.cpu.get_cpu_capability()
-    if kernels != GOLDEN_KERNELS or any(os.environ.get(name) != value for name, value in GOLDEN_KERNEL_ENV.items()):
+    unpinned = {
+        name: os.environ.get(name) for name, value in GOLDEN_KERNEL_ENV.items() if os.environ.get(name) != value
+    }
+    if unpinned or kernels != GOLDEN_KERNELS:
         print(
-            f"fingerprints are taken on {GOLDEN_KERNELS} kernels ({GOLDEN_KERNEL_ENV}) and this machine's torch "
-            f"runs {kernels} ones under them: they cannot be recomputed here",
+            f"the pinned child runs torch's {kernels} kernels (wants {GOLDEN_KERNELS}), and its environment "
+            f"differs from {GOLDEN_KERNEL_ENV} in {unpinned}: run it through uavbls.golden.pinned_call",
             file=sys.stderr,
         )
-        return KERNELS_UNAVAILABLE
+        return 1
+    torch.set_num_threads(1)
     module, name = function.split(":")
-    print(getattr(importlib.import_module(module), name)(*args))
+    print(RESULT_PREFIX + str(getattr(importlib.import_module(module), name)(*args)))
     return 0
 
 
@@ -155,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--call", nargs=2, metavar=("MODULE:FUNCTION", "ARGS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.call is not None:  # the child process of pinned_call
-        return call_pinned_here(args.call[0], json.loads(args.call[1]))
+        return run_pinned_child(args.call[0], json.loads(args.call[1]))
     golden = read_golden(args.file)
     moved = []
     for name, entry in golden["learners"].items():

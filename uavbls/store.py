@@ -94,10 +94,11 @@ def git_commit(repo: Path) -> str:
     return head + ("+dirty" if dirty else "")
 
 
-def compute_platform() -> dict[str, Any]:
-    """What a record's numbers were computed with, beyond its config and commit: torch, MKL and
-    oneDNN pick vector kernels by the CPU, and a run comes out a few ulps apart on each set
-    (``uavbls.golden`` pins them for its fingerprints; a study run takes the machine's own)."""
+def platform_info() -> dict[str, Any]:
+    """This process's torch and CPU kernels, for the record it writes: torch, MKL and oneDNN pick
+    vector kernels by the CPU, and a run comes out a few ulps apart on each set (``uavbls.golden``
+    pins them for its fingerprints; a study run takes the machine's own). MKL's and oneDNN's own
+    choice is not observable; their pinning variables are recorded when set."""
     import torch
 
     return {

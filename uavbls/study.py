@@ -39,7 +39,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 
 from uavbls.compose import compose_train_config
 from uavbls.launch import multirun, output_to
-from uavbls.store import compute_platform, eval_curve, read_record, run_key, stale_reason, write_record
+from uavbls.store import eval_curve, platform_info, read_record, run_key, stale_reason, write_record
 
 log = logging.getLogger("uavbls.study")
 
@@ -96,7 +96,7 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
         "golden": golden,
         "commit": plan.get("commit", "unknown"),
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-        "platform": compute_platform(),  # information only: the CPU kernels its numbers came from
+        "platform": platform_info(),  # information only: the kernels of the process writing it
         "overrides": spec["overrides"],
         "config": OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")),
         "stopped": trained.get("stopped", "total_frames"),
