@@ -52,7 +52,11 @@ def test_generated_blocks_are_rendered_from_the_store_exactly(page):
 
 # ---------------------------------------------------------------- the committed figures
 # Each folder is what the docs' redraw command writes (docs/results.md, "How a study runs").
-FIGURES = {"docs/figures/fig2_converged_paper": PAPER, "docs/figures/fig2_converged_rich": RICH}
+FIGURES = {
+    "docs/figures/fig2_converged_paper": PAPER,
+    "docs/figures/fig2_converged_rich": RICH,
+    "docs/figures/held_out_n40": "profile=held_out",
+}
 
 
 @pytest.mark.slow
