@@ -5,9 +5,9 @@ few hundred frames of a 4-sensor env, on the paper's state and on the rich one, 
 and pinned AVX2 kernels, and hashes every logged number (timings excluded) and the final
 evaluation. A refactor leaves each fingerprint bit-identical; a change that moves a number
 changes its learner's fingerprint, which retires that learner's records in the results store
-(``uavbls.store``). The test suite
-recomputes them (tests/test_store.py) and fails on a moved one; after a deliberate change,
-``python -m uavbls.golden --write`` commits the new fingerprints and the studies retrain what moved.
+(``uavbls.store``). The test suite recomputes them (tests/test_store.py) and fails on a moved
+one; after a deliberate change, ``python -m uavbls.golden --write`` commits the new fingerprints
+and the studies retrain what moved.
 """
 
 from __future__ import annotations

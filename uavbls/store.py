@@ -101,15 +101,13 @@ def platform_info() -> dict[str, Any]:
     choice is not observable; their pinning variables are recorded when set."""
     import torch
 
+    from uavbls.golden import GOLDEN_KERNEL_ENV  # here: uavbls.golden imports this module
+
     return {
         "machine": platform.machine(),
         "torch": torch.__version__,
         "aten_kernels": torch.backends.cpu.get_cpu_capability(),
-        "kernel_env": {
-            name: os.environ[name]
-            for name in ("ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS", "ONEDNN_MAX_CPU_ISA")
-            if name in os.environ
-        },
+        "kernel_env": {name: os.environ[name] for name in GOLDEN_KERNEL_ENV if name in os.environ},
     }
 
 
