@@ -1,5 +1,5 @@
 # Root config of `python -m uavbls.train`. Every group starts from a typed schema
-# (uavbls/config.py, uavbls/envs/config.py, uavbls/algos/*.py); values live there, documented.
+# (uavbls/config/schema.py, uavbls/envs/config.py, uavbls/algos/*.py); values live there, documented.
 defaults:
   - config_schema
   - env: default

@@ -1,5 +1,5 @@
-# `python -m uavbls.launch -m plan=<plan.json> job=<name>,... hydra/launcher=joblib`: one job per
-# module call of the plan, each a fresh process (uavbls/launch.py; schema LaunchJobConfig).
+# `python -m uavbls.study.launch -m plan=<plan.json> job=<name>,... hydra/launcher=joblib`: one job per
+# module call of the plan, each a fresh process (uavbls/study/launch.py; schema LaunchJobConfig).
 defaults:
   - launch_job_schema
   - override hydra/job_logging: stdout

@@ -1,5 +1,5 @@
-# `python -m uavbls.study -m plan=<plan.json> run=<name>,... hydra/launcher=joblib`: one job per
-# study run, trained or reused (uavbls/study.py; schema StudyJobConfig). Studies launch it.
+# `python -m uavbls.study.jobs -m plan=<plan.json> run=<name>,... hydra/launcher=joblib`: one job per
+# study run, trained or reused (uavbls/study/jobs.py; schema StudyJobConfig). Studies launch it.
 defaults:
   - study_job_schema
   - override hydra/job_logging: stdout

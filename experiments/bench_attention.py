@@ -72,8 +72,8 @@ def _analytic_bytes(kernel: str, batch: int, heads: int, seq: int, head_dim: int
 def run_worker(cfg: dict[str, Any]) -> dict[str, Any]:
     import torch
 
-    from uavbls.benchmarking import interleaved_ms
     from uavbls.models.performer import MultiHeadAttention
+    from uavbls.training.benchmarking import interleaved_ms
 
     torch.set_num_threads(cfg["threads"])
     torch.manual_seed(0)

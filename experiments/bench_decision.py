@@ -18,7 +18,7 @@ sensors on the rich state), with the study's 32 held-out episodes as one batch, 
 - the planner's decision at its defaults (``make_baseline("mpc", env)``): forking the batch
   into its samples and simulating them over its horizon, its iterations, on the same state.
 
-The variants take turns (``uavbls.benchmarking.interleaved_ms``), one thread, so load on the
+The variants take turns (``uavbls.training.benchmarking.interleaved_ms``), one thread, so load on the
 shared machine falls on all alike: the ratios are the result, not the milliseconds. The
 learners' architectures are the studies' own (``conf/fig2/paper_fig2.yaml``'s variants under the
 converged profile's overrides). ``docs/algorithms.md``'s learners-against-planner tables read the
@@ -40,10 +40,10 @@ from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from torchrl.modules import ProbabilisticActor
 
-from uavbls.baselines import make_baseline
-from uavbls.benchmarking import BENCHMARK_DEFAULTS, interleaved_ms, machine_info, write_json
-from uavbls.compose import compose_train_config
-from uavbls.config import to_config
+from uavbls.config.compose import compose_train_config
+from uavbls.config.schema import to_config
+from uavbls.policies.registry import make_baseline
+from uavbls.training.benchmarking import BENCHMARK_DEFAULTS, interleaved_ms, machine_info, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 EPISODE_SEED = 20250702  # the episodes the timed state comes from
@@ -65,7 +65,7 @@ def variants() -> dict[str, list[str]]:
 
 
 def scenario(study: str, rounds: int, learners: list[str]) -> dict:
-    from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
+    from uavbls.training.builders import make_agent, make_env, resolve_choices, seed_everything
 
     scenario_overrides, episodes = SCENARIOS[study]
     env = None

@@ -7,9 +7,9 @@ times the Gymnasium view (:class:`uavbls.envs.gym.UavBlsGymEnv`, B = 1, CPU) ste
 Python loop with ``action_space.sample()`` actions and resets at the end of each episode: the
 loop a Stable-Baselines3 user gets. Each figure in the table is the best of ``--repeats`` timed
 runs after a warm-up (timeit's convention: on a shared machine the fastest run is the one least
-disturbed by other processes), ``step`` and ``_step`` taking turns (``uavbls.benchmarking.interleaved_ms``);
+disturbed by other processes), ``step`` and ``_step`` taking turns (``uavbls.training.benchmarking.interleaved_ms``);
 the JSON keeps the medians too. Episodes are not reset in the batched timings (a step past the
-horizon costs the same); the batched rows are ``uavbls.benchmarking.bench_batched``.
+horizon costs the same); the batched rows are ``uavbls.training.benchmarking.bench_batched``.
 
 Usage (from the repository root)::
 
@@ -27,9 +27,9 @@ from pathlib import Path
 import gymnasium
 import torch
 
-from uavbls.benchmarking import bench_batched, interleaved_ms, machine_info, write_json
 from uavbls.envs import EnvConfig
 from uavbls.envs.gym import UavBlsGymEnv
+from uavbls.training.benchmarking import bench_batched, interleaved_ms, machine_info, write_json
 
 
 def parse_args() -> argparse.Namespace:

@@ -5,14 +5,14 @@ One script for the short GPU lease this project sometimes gets: every section wr
 when it ends, and a variant that fails records its error instead of stopping the rest.
 
 1. **Env step.** The batched env on the device: steps per second through ``env.step`` and the
-   raw ``env._step`` for batch sizes B (``uavbls.benchmarking.bench_batched``).
+   raw ``env._step`` for batch sizes B (``uavbls.training.benchmarking.bench_batched``).
 2. **Update.** One gradient update of SAC and SAC-PP at the training defaults, buffer and
    networks on the device, at batch 256 and a large batch: eager, ``compile.enabled=true``
    (inductor, Triton kernels) and ``compile.mode=reduce-overhead`` (CUDA graphs around the
    compiled loss and its backward). Median milliseconds per update over ``--rounds`` rounds of
    ``--updates`` updates, with a synchronisation before each clock read; the first calls, which
    compile, are timed apart as ``warmup_s``.
-3. **Training loop.** ``uavbls.train.Training``'s loop, as ``python -m uavbls.train`` runs it,
+3. **Training loop.** ``uavbls.training.loop.Training``'s loop, as ``python -m uavbls.train`` runs it,
    for ``--train-frames`` frames after the random warm-up: frames and updates per second with
    8 envs (the default) and with many envs per collector step.
 
@@ -40,10 +40,16 @@ from typing import Any
 
 import torch
 
-from uavbls.benchmarking import agent_with_filled_buffer, bench_batched, interleaved_ms, machine_info, write_json
-from uavbls.compose import compose_train_config
-from uavbls.hooks import Stopwatch
-from uavbls.train import Training
+from uavbls.config.compose import compose_train_config
+from uavbls.training.benchmarking import (
+    agent_with_filled_buffer,
+    bench_batched,
+    interleaved_ms,
+    machine_info,
+    write_json,
+)
+from uavbls.training.hooks import Stopwatch
+from uavbls.training.loop import Training
 
 VARIANTS: dict[str, list[str]] = {
     "eager": [],
@@ -151,7 +157,7 @@ def update_rows(args: argparse.Namespace, device: torch.device) -> list[dict[str
 
 
 def time_training(n_envs: int, args: argparse.Namespace, device: torch.device) -> dict[str, Any]:
-    """The real training loop (``uavbls.train.Training``), timed by a ``Stopwatch`` hook from the
+    """The real training loop (``uavbls.training.loop.Training``), timed by a ``Stopwatch`` hook from the
     end of the random warm-up and the first learning batch (with any compilation) on."""
     warmup_frames = 2048
     frames_per_batch = max(64, n_envs)

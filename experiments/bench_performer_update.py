@@ -38,9 +38,9 @@ import torch
 from torch import Tensor, nn
 from torchrl.modules import MLP
 
-from uavbls.benchmarking import agent_with_filled_buffer, interleaved_ms, machine_info, write_json
 from uavbls.models.networks import PerformerTrunk, SplitInputMLP
 from uavbls.models.performer import MultiHeadAttention, _favor_attention_reference, redraw_favor_features
+from uavbls.training.benchmarking import agent_with_filled_buffer, interleaved_ms, machine_info, write_json
 
 OVERRIDES = ["regime=parallel", "threads=1"]
 

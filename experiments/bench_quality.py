@@ -16,8 +16,8 @@ learner alike; the per-seed numbers are in the JSON.
 **Protocol.** Every run evaluates deterministically on the same ``eval.episodes`` = 16 held-out
 episodes of its seed (``seed + eval.seed_offset``), with the clock paused while it evaluates,
 and is compared with Greedy at full power and the Tour evaluated on those same episodes.
-- Ours: ``uavbls.train.Training`` (the CLI's pipeline) with ``train.max_wall_s`` = budget, every
-  ``train.eval_every_frames`` of the regime; ``uavbls.benchmarking.run_trial`` records the curve.
+- Ours: ``uavbls.training.loop.Training`` (the CLI's pipeline) with ``train.max_wall_s`` = budget, every
+  ``train.eval_every_frames`` of the regime; ``uavbls.training.benchmarking.run_trial`` records the curve.
 - SB3: its defaults (``SAC("MlpPolicy", env)``: one env, one 256-sample update per step, 256×256
   networks; ``PPO("MlpPolicy", ...)`` on ``make_vec_env(n_envs=8)``: 2048-step rollouts, 10
   epochs of 64), on ``gymnasium.make("uavbls/UavBls-v0", config=<the same env config>)``,
@@ -25,7 +25,7 @@ and is compared with Greedy at full power and the Tour evaluated on those same e
   (``policy._predict``, squashed or clipped into the action box as ``predict`` does).
 Each run is a fresh process (``python -m experiments.bench_quality --trial <learner/point/seed>``,
 as a fresh ``python -m uavbls.train`` would be), ``threads=1`` (our default), dispatched by
-Hydra's ``--launcher`` (``uavbls.launch``: ``joblib`` with ``--parallel`` lanes by default; on the
+Hydra's ``--launcher`` (``uavbls.study.launch``: ``joblib`` with ``--parallel`` lanes by default; on the
 2-core CPU that is one core per run, the same for every learner). Each trial writes its own JSON
 into ``--work-dir`` as it ends; the results file is rebuilt from them after every dispatch and
 read back at start, so an interrupted benchmark keeps what it measured and runs only what is
@@ -44,7 +44,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from uavbls.launch import LAUNCHERS
+from uavbls.study.launch import LAUNCHERS
 
 OBJECTIVE = "eval/episode_reward"
 OURS = ("sac_pp", "sac", "td3", "tqc", "ppo")
@@ -69,7 +69,7 @@ def plateau(curve: list[dict[str, float]]) -> float:
 
 # ---------------------------------------------------------------------------------------- runs
 def run_ours(learner: str, point: str, seed: int, budget_s: float) -> dict[str, Any]:
-    from uavbls.benchmarking import run_trial
+    from uavbls.training.benchmarking import run_trial
 
     overrides = [f"algo={learner}", *GRID[point], *COMMON]
     return run_trial(f"{learner}/{point}", overrides, seed, budget_s)
@@ -80,11 +80,11 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
     from stable_baselines3.common.callbacks import BaseCallback
 
     from experiments.sb3_reference import Clock, sb3_eval_policy, sb3_model
-    from uavbls.benchmarking import TRIAL_DEFAULTS, first_time_reaching
-    from uavbls.builders import make_env, resolve_choices
-    from uavbls.compose import compose_train_config
-    from uavbls.config import to_config
-    from uavbls.scoring import evaluate, reference_summaries
+    from uavbls.config.compose import compose_train_config
+    from uavbls.config.schema import to_config
+    from uavbls.policies.scoring import evaluate, reference_summaries
+    from uavbls.training.benchmarking import TRIAL_DEFAULTS, first_time_reaching
+    from uavbls.training.builders import make_env, resolve_choices
 
     torch.set_num_threads(1)
     # Our config with an MLP actor gives the env config and the evaluation episodes SB3 is held to.
@@ -279,8 +279,8 @@ def main() -> None:
         partial.replace(args.trial_out)  # whole or absent: a restart never reads half a record
         return
 
-    from uavbls.benchmarking import machine_info, write_json
-    from uavbls.launch import launch, write_call_plan
+    from uavbls.study.launch import launch, write_call_plan
+    from uavbls.training.benchmarking import machine_info, write_json
 
     results: dict[str, Any] = json.loads(args.out.read_text()) if args.out.exists() else {"runs": {}}
     if results.get("budget_s", args.budget_s) != args.budget_s:

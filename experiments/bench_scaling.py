@@ -3,7 +3,7 @@
 (1) Env step: the raw batched ``UavBlsEnv._step`` and TorchRL's public ``step()`` for every
     N × B on the grid, one fixed random action tensordict, best of ``--repeats`` rounds of
     ``--steps`` steps after as many untimed ones, the two taking turns
-    (``uavbls.benchmarking.interleaved_ms``; timeit's convention on a shared machine). If the step is linear in N·B, its time per sensor-env,
+    (``uavbls.training.benchmarking.interleaved_ms``; timeit's convention on a shared machine). If the step is linear in N·B, its time per sensor-env,
     ``seconds / (N·B)``, is flat once N·B is large enough to hide the fixed per-call overhead;
     the script fits ``t = c₀ + c₁·N·B`` by least squares and prints c₀, c₁ and R².
 (2) Training update: one SAC-PP update (the real ``make_agent``: Performer actor, prioritized
@@ -38,10 +38,16 @@ from typing import Any
 import torch
 import torchrl
 
-from uavbls.benchmarking import BENCHMARK_DEFAULTS, agent_with_filled_buffer, cpu_model, interleaved_ms, write_json
-from uavbls.compose import compose_train_config
-from uavbls.config import to_config
+from uavbls.config.compose import compose_train_config
+from uavbls.config.schema import to_config
 from uavbls.envs import UavBlsEnv
+from uavbls.training.benchmarking import (
+    BENCHMARK_DEFAULTS,
+    agent_with_filled_buffer,
+    cpu_model,
+    interleaved_ms,
+    write_json,
+)
 
 # The SAC-PP update's models against N: the temporal Performer (flat MLP critic), the sensor-token
 # actor with the flat critic, and the fully N-independent token model (set critic).

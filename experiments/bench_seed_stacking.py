@@ -10,7 +10,7 @@ per-call overhead. This measures it on the networks the parallel regime trains: 
 (observation + action → 256 → 256 → 1, LayerNorm, as ``model.critic_norm=layer``) and the MLP
 actor, batch 1024, forward + backward + one Adam step, for S seeds run one after another against
 S seeds stacked in one ``vmap`` call, the two taking turns in ``--rounds`` rounds of 8 calls
-(median over rounds, ``uavbls.benchmarking.interleaved_ms``). Prints a table and writes JSON.
+(median over rounds, ``uavbls.training.benchmarking.interleaved_ms``). Prints a table and writes JSON.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from torch.func import functional_call, stack_module_state
 
-from uavbls.benchmarking import interleaved_ms, machine_info, write_json
+from uavbls.training.benchmarking import interleaved_ms, machine_info, write_json
 
 OBS_DIM, ACT_DIM, HIDDEN, BATCH = 412, 3, 256, 1024  # the rich observation of 20 sensors (4 frames)
 

@@ -20,7 +20,7 @@ import torch
 from torchrl.objectives import TQCLoss
 
 from uavbls.algos.tqc import FusedTQCLoss
-from uavbls.benchmarking import agent_with_filled_buffer, interleaved_ms, machine_info, write_json
+from uavbls.training.benchmarking import agent_with_filled_buffer, interleaved_ms, machine_info, write_json
 
 IMPLEMENTATIONS = {"torchrl": TQCLoss, "fused": FusedTQCLoss}
 

@@ -9,8 +9,8 @@ uniformly random warm-up steps. Measured:
     after step W + 1 since SB3 trains once ``num_timesteps > learning_starts``); the clock stops
     when ``learn`` returns. The timed span is U env steps and U updates (checked on ``_n_updates``).
 (b) ours, the real training loop in-process (``hydra.compose`` of ``conf/``, then
-    ``uavbls.train.Training(...).train()``) with ``train.n_envs=1``, ``algo.frames_per_batch=1``,
-    ``algo.utd_ratio=1``. A ``uavbls.hooks.Stopwatch`` starts the clock after the batch that
+    ``uavbls.training.loop.Training(...).train()``) with ``train.n_envs=1``, ``algo.frames_per_batch=1``,
+    ``algo.utd_ratio=1``. A ``uavbls.training.hooks.Stopwatch`` starts the clock after the batch that
     reaches W frames (its learning runs the first update, excluded) and stops it after the last
     batch: U more collector steps = U updates, with the loop's metrics, finite checks and log.
 (c) ours with ``train.n_envs=8``, ``algo.frames_per_batch=8``, ``algo.utd_ratio=0.125``: still one
@@ -57,10 +57,10 @@ except ImportError:  # an optional benchmark dependency
 
 
 import uavbls.envs.gym  # noqa: F401 (registers uavbls/UavBls-v0)
-from uavbls.benchmarking import cpu_model, interleaved_ms, write_json
-from uavbls.compose import compose_train_config
-from uavbls.hooks import Stopwatch
-from uavbls.train import Training
+from uavbls.config.compose import compose_train_config
+from uavbls.training.benchmarking import cpu_model, interleaved_ms, write_json
+from uavbls.training.hooks import Stopwatch
+from uavbls.training.loop import Training
 
 HIDDEN = [256, 256]
 BATCH = 256
@@ -216,7 +216,7 @@ def compose_ours(n_envs: int, frames_per_batch: int, utd_ratio: float, args: arg
 
 
 def bench_ours(n_envs: int, args: argparse.Namespace, extra: list[str]) -> tuple[dict[str, Any], Any]:
-    """Our real training loop (``uavbls.train.Training``) timed by a ``Stopwatch`` hook."""
+    """Our real training loop (``uavbls.training.loop.Training``) timed by a ``Stopwatch`` hook."""
     W, U = args.warmup, args.updates
     cfg, overrides = compose_ours(n_envs, n_envs, 1.0 / n_envs, args, extra)
     stopwatch = Stopwatch(start_frames=W)

@@ -3,7 +3,7 @@
 ``python -m experiments.learning_curves --budget-s 300 --seeds 0 1 --trial NAME OVERRIDE ... [--trial ...]``
 
 Each trial is a name and the ``uavbls.train`` overrides that define it. Every run
-(``uavbls.benchmarking.run_trial``) trains in this process through ``uavbls.train.Training``
+(``uavbls.training.benchmarking.run_trial``) trains in this process through ``uavbls.training.loop.Training``
 (the CLI's own pipeline) with ``train.max_wall_s`` set to the budget, evaluates
 deterministically every ``train.eval_every_frames`` frames on the run's held-out episodes
 (``eval.episodes`` of them), and records, at each evaluation, the training wall seconds
@@ -25,7 +25,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from uavbls.benchmarking import OBJECTIVE, machine_info, run_trial, write_json
+from uavbls.training.benchmarking import OBJECTIVE, machine_info, run_trial, write_json
 
 
 def summarise(records: list[dict[str, Any]]) -> None:

@@ -2,15 +2,15 @@
 
 The pipeline, top to bottom (config: ``conf/fig2/paper_fig2.yaml`` and ``conf/fig2/profile/``):
 
-1. **baselines**: the non-learning policies (``uavbls.baselines``, the MPC planner included) on
+1. **baselines**: the non-learning policies (``uavbls.policies.baselines``, the MPC planner included) on
    the study's held-out episodes, each kept as a record of the results store
-   (``uavbls.store``, ``<store_dir>/baseline_<name>.json``) and reused while current;
+   (``uavbls.study.store``, ``<store_dir>/baseline_<name>.json``) and reused while current;
 2. **train** every learning policy (SAC-PP, SAC, TQC, TD3, PPO and the ablations SAC + PER and
    SAC + Performer) on every seed with the same budget, counted in frames: one job per run of
-   ``python -m uavbls.study -m ... hydra/launcher=<launcher>`` (``uavbls.study``), which reuses the
+   ``python -m uavbls.study.jobs -m ... hydra/launcher=<launcher>`` (``uavbls.study.jobs``), which reuses the
    store's record of a run while its config and its learner's golden fingerprint match, and
    otherwise trains it, scores it on the held-out episodes and writes its record;
-3. **statistics** (``uavbls.stats``), from the store's records alone: learning curves with
+3. **statistics** (``uavbls.report.stats``), from the store's records alone: learning curves with
    bootstrap intervals across seeds, per-episode means with run-and-episode bootstrap intervals,
    rliable's IQM and probability of improvement with stratified bootstrap intervals (one stratum
    per held-out episode), convergence speed and stability, and the paper's claims, each checked
@@ -43,14 +43,12 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from uavbls.baselines import make_baseline
-from uavbls.compose import compose_config, compose_train_config
+from uavbls.config.compose import compose_config, compose_train_config
 from uavbls.envs import UavBlsEnv
-from uavbls.golden import GOLDEN_FILE, GoldenKernelsUnavailable, pinned_call, read_golden
-from uavbls.launch import LAUNCHERS
-from uavbls.plots import plot_trajectory
-from uavbls.scoring import evaluate, reward_upper_bound
-from uavbls.stats import (
+from uavbls.policies.registry import make_baseline
+from uavbls.policies.scoring import evaluate, reward_upper_bound
+from uavbls.report.plots import plot_trajectory
+from uavbls.report.stats import (
     Interval,
     bootstrap_ci,
     hierarchical_bootstrap_ci,
@@ -58,8 +56,10 @@ from uavbls.stats import (
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
-from uavbls.store import digest, git_commit, read_record, read_study, run_key, stale_reason, write_record
-from uavbls.study import dispatch, write_plan
+from uavbls.study.golden import GOLDEN_FILE, GoldenKernelsUnavailable, pinned_call, read_golden
+from uavbls.study.jobs import dispatch, write_plan
+from uavbls.study.launch import LAUNCHERS
+from uavbls.study.store import digest, git_commit, read_record, read_study, run_key, stale_reason, write_record
 
 log = logging.getLogger("paper_fig2")
 REPO = Path(__file__).resolve().parents[1]
@@ -86,10 +86,10 @@ class VariantConfig:
 
 @dataclass
 class BaselineConfig:
-    """One non-learning policy of ``uavbls.baselines``."""
+    """One non-learning policy of ``uavbls.policies.baselines``."""
 
     label: str = MISSING
-    name: str = MISSING  # a key of uavbls.baselines.BASELINES
+    name: str = MISSING  # a key of uavbls.policies.baselines.BASELINES
     kwargs: dict[str, Any] = field(default_factory=dict)  # constructor arguments
     seeded: bool = False  # True: one "run" per experiment seed (the policy's own randomness)
 
@@ -133,7 +133,7 @@ class Fig2Config:
     )  # a learner's own frame cap, by variant (else total_frames)
     observation: str = "paper"  # env.observation of every run: the paper's state, or rich (the Markov one)
     # train.plateau_window / plateau_tolerance of every run: stop once the held-out evaluation reward,
-    # taken every train.eval_every_frames, has flattened (uavbls.stats.plateau_reached); null: train
+    # taken every train.eval_every_frames, has flattened (uavbls.report.stats.plateau_reached); null: train
     # to the frame cap. Both count frames, never seconds, so a result does not depend on the machine.
     plateau_window: int | None = None
     plateau_tolerance: float = 10.0
@@ -143,7 +143,7 @@ class Fig2Config:
     algo_overrides: dict[str, list[str]] = field(default_factory=dict)  # extra overrides per algo=<name>
     logger: str = "wandb"  # logger of the training runs (wandb runs offline unless logger.mode=online)
     threads: int = 1  # torch threads per run
-    # Hydra launcher that runs the training jobs (uavbls.study): joblib (local lanes), submitit_local
+    # Hydra launcher that runs the training jobs (uavbls.study.jobs): joblib (local lanes), submitit_local
     # (a local pool), slurm_cluster or submitit_slurm (a SLURM cluster), basic (one at a time).
     launcher: str = "joblib"
     launcher_overrides: list[str] = field(default_factory=list)  # e.g. [hydra.launcher.partition=cpu]
@@ -230,7 +230,7 @@ def plan_runs(cfg: Fig2Config) -> list[Run]:
 
 
 def study_plan(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> dict[str, Any]:
-    """The plan every ``uavbls.study`` job reads: its run's overrides, the held-out episodes, the store."""
+    """The plan every ``uavbls.study.jobs`` job reads: its run's overrides, the held-out episodes, the store."""
     golden = read_golden()["learners"]
     missing = {run.variant for run in runs} - set(golden)
     if missing:

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import torch
 
-from uavbls.benchmarking import agent_with_filled_buffer, cpu_model, interleaved_ms, write_json
+from uavbls.training.benchmarking import agent_with_filled_buffer, cpu_model, interleaved_ms, write_json
 
 
 def parse_args() -> argparse.Namespace:

@@ -8,7 +8,7 @@ learner above SB3 PPO's plateau", docs/algorithms.md).
 **The same rules as our PPO in that study.** The env config, the curve's evaluation episodes
 (``eval.episodes`` of ``seed + eval.seed_offset``), the evaluation cadence
 (``train.eval_every_frames``), the plateau criterion (``train.plateau_window`` /
-``plateau_tolerance``, ``uavbls.stats.plateau_reached``) and the frame cap are those of the study's
+``plateau_tolerance``, ``uavbls.report.stats.plateau_reached``) and the frame cap are those of the study's
 ``ppo`` run of the same seed, composed by the study's own code. Every budget counts frames, so the
 record does not depend on the machine or its load. SB3 keeps its defaults
 (``PPO("MlpPolicy", make_vec_env(n_envs=8))``: 2048-step rollouts, 10 epochs of 64, one CPU
@@ -18,7 +18,7 @@ each time a rollout begins on or after the next multiple of the cadence, so ever
 is the one after a whole update, and the last evaluation is the policy that is scored.
 
 **Records.** Each finished seed writes ``sb3_ppo_s<seed>.json`` into the study's store folder, in
-the record format of ``uavbls.study`` (curve against frames and seconds, held-out scores on the
+the record format of ``uavbls.study.jobs`` (curve against frames and seconds, held-out scores on the
 study's ``eval_episodes`` of ``eval_seed``), and is reused while its key (env, SB3 settings and
 version, seed, budgets, episodes) matches. ``experiments.paper_fig2`` lists it as an *external*
 policy beside the learners (``external`` in ``conf/fig2/paper_fig2.yaml``); it never trains it. The
@@ -50,7 +50,7 @@ from typing import Any
 import torch
 from omegaconf import OmegaConf
 
-from uavbls.store import digest, git_commit, read_record, stale_reason, write_record
+from uavbls.study.store import digest, git_commit, read_record, stale_reason, write_record
 
 log = logging.getLogger("sb3_reference")
 REPO = Path(__file__).resolve().parents[1]
@@ -140,8 +140,8 @@ def study_rules(cfg: Any, seed: int) -> Rules:
     """The rules of the ``ppo`` run of ``seed`` in the Fig. 2 study ``cfg``, composed as the study
     composes them; refused where SB3's rollouts cannot keep them."""
     from experiments.paper_fig2 import plan_runs
-    from uavbls.compose import compose_train_config
-    from uavbls.config import to_config
+    from uavbls.config.compose import compose_train_config
+    from uavbls.config.schema import to_config
 
     ppo = dataclasses.replace(cfg, algorithms=["ppo"], seeds=[seed])
     (run,) = plan_runs(ppo)
@@ -207,7 +207,7 @@ def save_progress(path: Path, model, key: str, golden: str, progress: dict[str, 
     plain containers, committed by one rename."""
     import numpy as np
 
-    from uavbls.checkpoint import global_rng_state
+    from uavbls.training.checkpoint import global_rng_state
 
     envs = []
     for monitored in model.env.envs:
@@ -246,9 +246,9 @@ def load_progress(path: Path, model, key: str, golden: str) -> dict[str, Any]:
     change that moved the env or the baselines (``golden``), is refused by name."""
     from tensordict import TensorDict
 
-    from uavbls.checkpoint import CheckpointError, load_state_file, restore_global_rng_state
+    from uavbls.config.validation import first_line
     from uavbls.envs.uav_bls import SimulatorState
-    from uavbls.validation import first_line
+    from uavbls.training.checkpoint import CheckpointError, load_state_file, restore_global_rng_state
 
     saved = load_state_file(path)
     if not isinstance(saved, dict) or saved.get("format") != RESUME_FORMAT:
@@ -287,8 +287,8 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
 
     from experiments.paper_fig2 import typed_env
     from uavbls.envs import UavBlsEnv
-    from uavbls.scoring import evaluate, reference_summaries
-    from uavbls.stats import plateau_reached
+    from uavbls.policies.scoring import evaluate, reference_summaries
+    from uavbls.report.stats import plateau_reached
 
     torch.set_num_threads(1)
     env_config = typed_env(rules.env)
@@ -386,7 +386,7 @@ def held_out_evaluation(rules: Rules, policy):
     per-episode values, trajectory of episode 0)."""
     from experiments.paper_fig2 import typed_env
     from uavbls.envs import UavBlsEnv
-    from uavbls.scoring import evaluate
+    from uavbls.policies.scoring import evaluate
 
     env = UavBlsEnv(typed_env(rules.env), batch_size=rules.held_out_episodes, seed=0)
     return evaluate(env, policy, seed=rules.held_out_seed)
@@ -455,7 +455,7 @@ def main(argv: list[str] | None = None) -> None:
     problem = missing_sb3_message()
     if problem:
         parser.exit(2, problem + "\n")
-    from uavbls.checkpoint import CheckpointError
+    from uavbls.training.checkpoint import CheckpointError
 
     try:
         paths = run(args.overrides, args.seeds, args.work_dir)

@@ -52,10 +52,10 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from uavbls.baselines import make_baseline
 from uavbls.envs import UavBlsEnv, unwrap
-from uavbls.scoring import rollout
-from uavbls.store import git_commit
+from uavbls.policies.registry import make_baseline
+from uavbls.policies.scoring import rollout
+from uavbls.study.store import git_commit
 
 REPO = Path(__file__).resolve().parents[1]
 EPISODES, EVAL_SEED, CHECKPOINT = 32, 20_250_702, "latest"  # the converged study's held-out episodes
@@ -303,9 +303,9 @@ def run_identity(run_dir: Path) -> tuple[str, int | None, str | None]:
 
 def load_learner(run_dir: Path, *, episodes: int, device: torch.device, checkpoint: str = CHECKPOINT):
     """(env, deterministic policy, env config) of a run folder, rebuilt as ``uavbls.evaluate`` does."""
-    from uavbls.builders import load_run_config, make_agent, make_env, resolve_choices
-    from uavbls.checkpoint import load_checkpoint
     from uavbls.evaluate import check_compatible, checkpoint_path, with_env_overrides
+    from uavbls.training.builders import load_run_config, make_agent, make_env, resolve_choices
+    from uavbls.training.checkpoint import load_checkpoint
 
     config = with_env_overrides(load_run_config(run_dir), {})
     choices = resolve_choices(config)
@@ -617,7 +617,9 @@ def planner_overrides(pairs: list[str]) -> dict[str, Any]:
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep:
-            raise SystemExit(f"--planner {pair!r} is invalid: write KEY=VALUE (a field of uavbls.planner.MpcConfig)")
+            raise SystemExit(
+                f"--planner {pair!r} is invalid: write KEY=VALUE (a field of uavbls.policies.planner.MpcConfig)"
+            )
         out[key] = json.loads(value) if value not in ("cem", "mppi", "tour") else value
     return out
 

@@ -11,7 +11,7 @@ Reads the sweep folder that Hydra wrote (not wandb), top to bottom:
    as not started;
 3. **points**: the finished jobs grouped by weight setting (``env.reward.alpha``, ``beta``,
    ``gamma``; ``--group-by`` for other keys), with the mean over seeds and its percentile bootstrap
-   interval (``uavbls.stats.bootstrap_ci``) of ``eval/data_bits``, ``eval/energy_J`` and
+   interval (``uavbls.report.stats.bootstrap_ci``) of ``eval/data_bits``, ``eval/energy_J`` and
    ``eval/fairness``;
 4. **front**: a setting is dominated when another collects at least as much data with at most as
    much UAV energy, and strictly more data or strictly less energy (on the means);
@@ -39,7 +39,7 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 
-from uavbls.stats import Interval, bootstrap_ci
+from uavbls.report.stats import Interval, bootstrap_ci
 
 WEIGHT_KEYS = ("env.reward.alpha", "env.reward.beta", "env.reward.gamma")
 # eval_summary.json metric -> (column prefix, axis label, scale to the axis unit)

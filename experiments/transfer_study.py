@@ -5,8 +5,8 @@ policy overfits).
 
 ``python -m experiments.transfer_study [--algo sac_pp] [--train-n 20 10] [--seeds 0 1] [--jobs 2]``
 
-Training goes through the results store, like Fig. 2 (``uavbls.study``): every run is one job
-of ``python -m uavbls.study -m ... hydra/launcher=<--launcher>``, trained until its held-out
+Training goes through the results store, like Fig. 2 (``uavbls.study.jobs``): every run is one job
+of ``python -m uavbls.study.jobs -m ... hydra/launcher=<--launcher>``, trained until its held-out
 evaluation reward flattens (evaluations every 51 200 frames, the plateau criterion of
 ``profile=converged``) or its frame cap (``--frames``), and reused on any machine while its
 config and its learner's golden fingerprint match. The runs:
@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from uavbls.compose import compose_train_config
-from uavbls.golden import read_golden
-from uavbls.store import digest, git_commit, read_record, run_key, stale_reason, write_record
-from uavbls.study import dispatch, write_plan
+from uavbls.config.compose import compose_train_config
+from uavbls.study.golden import read_golden
+from uavbls.study.jobs import dispatch, write_plan
+from uavbls.study.store import digest, git_commit, read_record, run_key, stale_reason, write_record
 
 REPO = Path(__file__).resolve().parents[1]
 OBJECTIVE = "eval/episode_reward"
@@ -61,7 +61,7 @@ def area_overrides(side_m: float) -> dict[str, Any]:
 
 
 def learner_of(algo: str, tokens: bool) -> str:
-    """The golden learner a run belongs to (``uavbls.golden``)."""
+    """The golden learner a run belongs to (``uavbls.study.golden``)."""
     return f"{algo}_tokens" if tokens else algo
 
 
@@ -109,7 +109,7 @@ def transfer_evaluation(
 ) -> dict[str, Any] | None:
     """The store's record of ``run``'s policy evaluated on ``env_overrides``, made once from its
     checkpoint; with ``store_only``, None where the store lacks it and this machine has no run folder."""
-    from uavbls.config import EvaluateConfig
+    from uavbls.config.schema import EvaluateConfig
     from uavbls.evaluate import evaluate_run
 
     store = Path(plan["store"])
@@ -297,7 +297,7 @@ def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
 
 def interval(rows: list[dict[str, Any]], key: str = "per_episode") -> str:
     """Mean over seeds and episodes with its 95 % interval (runs, then episodes resampled)."""
-    from uavbls.stats import hierarchical_bootstrap_ci
+    from uavbls.report.stats import hierarchical_bootstrap_ci
 
     scores = [r[key] for r in rows if key in r]
     if not scores:

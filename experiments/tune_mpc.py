@@ -1,4 +1,4 @@
-"""Tune the model-predictive planner (``uavbls.planner``) honestly, then score it.
+"""Tune the model-predictive planner (``uavbls.policies.planner``) honestly, then score it.
 
 ``python -m experiments.tune_mpc [--out experiments/results/tune_mpc.json]``
 
@@ -23,11 +23,11 @@ from typing import Any
 
 import torch
 
-from uavbls.baselines import make_baseline
-from uavbls.benchmarking import machine_info
 from uavbls.envs import EnvConfig, UavBlsEnv
-from uavbls.planner import MpcConfig
-from uavbls.scoring import collected_share, evaluate, reward_upper_bound
+from uavbls.policies.planner import MpcConfig
+from uavbls.policies.registry import make_baseline
+from uavbls.policies.scoring import collected_share, evaluate, reward_upper_bound
+from uavbls.training.benchmarking import machine_info
 
 REPO = Path(__file__).resolve().parents[1]
 TUNING_SEED, README_SEED, EPISODES = 555, 1_000_003, 8

@@ -18,7 +18,7 @@ import torch
 from filelock import FileLock
 from hydra import compose, initialize_config_dir
 
-from uavbls.schemas import register_configs
+from uavbls.config.schemas import register_configs
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -82,7 +82,7 @@ def run_cli(module: str, args: list[str], cwd: Path, timeout: float = 300) -> su
 def wait_for_checkpoint_past(run_dir: Path, step: int, timeout_s: float = 120) -> None:
     """Wait until a training run in ``run_dir`` holds a checkpoint and has logged past ``step``
     (the moment tests stop or kill it mid-run)."""
-    from uavbls.loggers import read_metrics
+    from uavbls.training.loggers import read_metrics
 
     deadline = time.time() + timeout_s
     while time.time() < deadline:

@@ -1,5 +1,5 @@
 """A second implementation of one slot of the system model, in plain Python (math, no torch, no
-uavbls.physics), written from the paper's equations and docs/model.md. Tests compare the batched
+uavbls.envs.physics), written from the paper's equations and docs/model.md. Tests compare the batched
 env against it, so an expected value never comes from the code under test."""
 
 from __future__ import annotations

@@ -9,8 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavbls import physics
-from uavbls.envs import EnvConfig, UavBlsEnv
+from uavbls.envs import EnvConfig, UavBlsEnv, physics
 from uavbls.envs.config import ChannelConfig
 
 B = 1e6  # Hz

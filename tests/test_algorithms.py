@@ -10,11 +10,11 @@ from torchrl.data.replay_buffers.samplers import PrioritizedSampler, RandomSampl
 
 from uavbls.algos import ALGORITHMS
 from uavbls.algos.base import TRANSITION_KEYS
-from uavbls.builders import make_agent, make_collector, make_env, resolve_choices
-from uavbls.config import to_config
+from uavbls.config.schema import to_config
+from uavbls.config.validation import ConfigError
 from uavbls.envs import unwrap
 from uavbls.models.performer import MultiHeadAttention
-from uavbls.validation import ConfigError
+from uavbls.training.builders import make_agent, make_collector, make_env, resolve_choices
 
 
 def build(compose_config, algo: str, *extra: str):

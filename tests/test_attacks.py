@@ -21,9 +21,12 @@ from conftest import REPO, run_cli, tiny_overrides
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-import uavbls.checkpoint as checkpoint_module
+import uavbls.training.checkpoint as checkpoint_module
 from uavbls.algos import ALGORITHMS
-from uavbls.checkpoint import (
+from uavbls.algos.replay import make_replay_buffer
+from uavbls.config.schema import ReplayConfig, to_config
+from uavbls.config.validation import ConfigError
+from uavbls.training.checkpoint import (
     CheckpointError,
     drop_replay,
     load_checkpoint,
@@ -31,11 +34,8 @@ from uavbls.checkpoint import (
     manifest_path,
     save_checkpoint,
 )
-from uavbls.config import ReplayConfig, to_config
-from uavbls.loggers import read_metrics, truncate_metrics
-from uavbls.replay import make_replay_buffer
-from uavbls.train import NonFiniteError, Training
-from uavbls.validation import ConfigError
+from uavbls.training.loggers import read_metrics, truncate_metrics
+from uavbls.training.loop import NonFiniteError, Training
 
 PWNED = Path("/tmp/uavbls_pwned")
 
@@ -217,7 +217,7 @@ def test_a_folder_holding_a_run_is_refused_unless_overwritten(tiny_runs, tmp_pat
 def test_a_hand_edited_config_of_a_run_is_one_clear_error(compose_config, tmp_path, edit, named):
     """resume= and evaluate read a run's config.yaml back through the schemas: a value they
     refuse (a choice outside its enum, a wrong type) is one ConfigError naming the file."""
-    from uavbls.builders import load_run_config
+    from uavbls.training.builders import load_run_config
 
     cfg = compose_config([*tiny_overrides("sac"), "env.observation=rich"])
     text = OmegaConf.to_yaml(cfg)
@@ -448,7 +448,7 @@ def test_an_impossible_run_fails_before_allocating_with_the_estimate(compose_con
 def test_evaluate_arguments_are_validated(tmp_path, args, message):
     from hydra import compose, initialize_config_dir
 
-    from uavbls.config import EvaluateConfig
+    from uavbls.config.schema import EvaluateConfig
 
     (tmp_path / "file").write_text("")
     paths = {"file": tmp_path / "file", "missing": tmp_path / "missing", "tmp": tmp_path}
@@ -471,7 +471,7 @@ def test_evaluate_cli_answers_in_one_line_and_creates_nothing(tmp_path):
 @pytest.mark.parametrize("backend_folder", ["csv", "tensorboard", "wandb"])
 def test_overwrite_clears_every_logger_folder_of_the_old_run(tmp_path, backend_folder):
     """A run replaced with overwrite=true leaves no file a logger would append to."""
-    from uavbls.train import prepare_run_dir
+    from uavbls.training.loop import prepare_run_dir
 
     (tmp_path / backend_folder / "scalars").mkdir(parents=True)
     (tmp_path / backend_folder / "scalars" / "reward.csv").write_text("64,1.0\n")

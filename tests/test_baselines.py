@@ -11,19 +11,19 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
-from uavbls.baselines import (
+from uavbls.envs import EnvConfig, UavBlsEnv
+from uavbls.envs.config import TrafficConfig, UavConfig
+from uavbls.policies.baselines import (
     BASELINES,
     GreedyPolicy,
     cruise_speed_m_s,
     horizontal_coverage_m,
-    make_baseline,
     min_power_speed_m_s,
     plan_tour,
     tour_length_m,
 )
-from uavbls.envs import EnvConfig, UavBlsEnv
-from uavbls.envs.config import TrafficConfig, UavConfig
-from uavbls.scoring import evaluate, rollout
+from uavbls.policies.registry import make_baseline
+from uavbls.policies.scoring import evaluate, rollout
 
 torch.set_num_threads(1)
 
@@ -38,7 +38,7 @@ def test_min_power_speed_minimises_the_propulsion_power():
     uav = UavConfig()
     speed = min_power_speed_m_s(uav)
     assert 9.5 < speed < 11.0  # ≈ 10.2 m/s for Zeng et al.'s rotary-wing UAV
-    from uavbls import physics
+    from uavbls.envs import physics
 
     power = physics.rotary_wing_power_W(
         torch.tensor([speed - 1.0, speed, speed + 1.0], dtype=torch.float64), **uav.propulsion_kwargs()
@@ -137,7 +137,7 @@ def test_greedy_reaches_the_sensor_holding_data_and_hovers_over_it(target):
 
 
 def test_greedy_cover_power_just_reaches_the_farthest_served_sensor():
-    from uavbls import physics
+    from uavbls.envs import physics
 
     env = UavBlsEnv(EnvConfig(n_sensors=3), batch_size=1)
     policy = GreedyPolicy(env)
@@ -216,7 +216,7 @@ def test_planned_baselines_collect_more_data_than_random_on_the_default_scenario
 
 
 def test_reference_summaries_are_seeded_and_name_the_policies():
-    from uavbls.scoring import reference_summaries
+    from uavbls.policies.scoring import reference_summaries
 
     env = UavBlsEnv(EnvConfig(), batch_size=4, seed=0)
     first = reference_summaries(env, seed=11)

@@ -75,7 +75,7 @@ def test_bench_quality_quick_runs_the_grid_then_the_chosen_point_against_sb3(tmp
         # Every run is held to the same references on its own episodes, and has a curve to judge.
         assert run["references"]["tour"] > run["references"]["random"] and run["curve"]
     # Every trial ran as a job of Hydra's joblib launcher and left its own record.
-    assert "python -m uavbls.launch -m" in (tmp_path / "work" / "logs" / "dispatch.log").read_text()
+    assert "python -m uavbls.study.launch -m" in (tmp_path / "work" / "logs" / "dispatch.log").read_text()
     assert len(list((tmp_path / "work" / "trials").glob("budget-*s/*.json"))) == len(record["runs"])
     # A second start finds every run done and trains nothing.
     again = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -131,7 +131,7 @@ def test_bench_gpu_without_cuda_says_so_instead_of_failing_inside(tmp_path):
 
 @pytest.mark.slow
 def test_bench_decision_times_the_planner_and_each_learner_on_one_state(tmp_path):
-    from uavbls.planner import MpcConfig
+    from uavbls.policies.planner import MpcConfig
 
     out = tmp_path / "decision.json"
     # an entry of another study, written before entries named their own command: kept, not re-measured

@@ -10,7 +10,7 @@ import torch
 from conftest import REPO, run_cli
 
 from uavbls.algos import ALGORITHMS
-from uavbls.loggers import read_metrics
+from uavbls.training.loggers import read_metrics
 
 pytestmark = pytest.mark.slow
 
@@ -42,7 +42,7 @@ def test_every_algorithm_trains_through_the_cli_and_writes_its_run_folder(tiny_r
 
 @pytest.mark.parametrize("algo", ["sac_pp", "ppo"])
 def test_evaluate_reloads_a_run_on_held_out_seeds(tiny_runs, tmp_path, algo):
-    from uavbls.config import EvaluateConfig
+    from uavbls.config.schema import EvaluateConfig
     from uavbls.evaluate import evaluate_run
 
     run_dir = tiny_runs.copy(algo, tmp_path / "run")
@@ -106,11 +106,11 @@ PARALLEL_SMALL = {
 def test_the_parallel_regime_learns_beyond_random_and_hovering(tmp_path, algo):
     """A real learning check, seeded, against a random and a hovering policy on the same
     held-out episodes."""
-    from uavbls.baselines import make_baseline
-    from uavbls.builders import load_run_config
-    from uavbls.config import to_config
+    from uavbls.config.schema import to_config
     from uavbls.envs import UavBlsEnv
-    from uavbls.scoring import evaluate
+    from uavbls.policies.registry import make_baseline
+    from uavbls.policies.scoring import evaluate
+    from uavbls.training.builders import load_run_config
 
     run_dir = tmp_path / "learn"
     result = run_cli(

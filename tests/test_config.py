@@ -9,13 +9,13 @@ from conftest import REPO, run_cli
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-from uavbls import physics
 from uavbls.algos import ALGORITHMS
-from uavbls.builders import load_run_config, resolve_choices
-from uavbls.config import CompileMode, ModelConfig, to_config
+from uavbls.config.schema import CompileMode, ModelConfig, to_config
+from uavbls.config.validation import Choice, ConfigError
+from uavbls.envs import physics
 from uavbls.envs.config import Access, Observation
-from uavbls.store import run_key
-from uavbls.validation import Choice, ConfigError
+from uavbls.study.store import run_key
+from uavbls.training.builders import load_run_config, resolve_choices
 
 
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))
@@ -195,7 +195,7 @@ def test_a_bad_choice_on_the_command_line_stops_with_a_short_message_naming_fiel
 def test_the_cached_study_composition_is_hydras_own(overrides):
     from uavbls.conf import CONF_DIR
 
-    from uavbls.compose import compose_config, compose_train_config
+    from uavbls.config.compose import compose_config, compose_train_config
 
     hydras = compose_config(CONF_DIR, "config", overrides)  # no cache: Hydra composes every override
     for _ in range(2):  # the second call comes from the cache, and a copy may be changed freely

@@ -8,8 +8,9 @@ import pytest
 from conftest import REPO, run_cli, tiny_overrides
 from hydra import compose, initialize_config_dir
 
-from uavbls import dashboard, loggers
-from uavbls.train import Training
+from uavbls import dashboard
+from uavbls.training import loggers
+from uavbls.training.loop import Training
 
 pytest.importorskip("wandb_workspaces", reason="an optional extra (pip install -e '.[dashboard]')")
 

@@ -17,10 +17,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from uavbls import physics
-from uavbls.envs import EnvConfig, ObservationLayout, UavBlsEnv
+from uavbls.config.validation import ConfigError
+from uavbls.envs import EnvConfig, ObservationLayout, UavBlsEnv, physics
 from uavbls.envs.config import AreaConfig, ChannelConfig, TrafficConfig, UavConfig, WptConfig
-from uavbls.validation import ConfigError
 
 STATE = ("uav_xy_m", "sensor_xy_m", "queue_bits", "harvested_J", "collected_total_bits", "generated_total_bits", "slot")
 DETERMINISTIC = (

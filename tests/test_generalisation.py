@@ -11,8 +11,8 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from uavbls.algos import ALGORITHMS
-from uavbls.builders import make_agent, make_collector, make_env, resolve_choices
-from uavbls.config import to_config
+from uavbls.config.schema import to_config
+from uavbls.training.builders import make_agent, make_collector, make_env, resolve_choices
 
 TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set"]
 

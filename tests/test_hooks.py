@@ -1,12 +1,12 @@
-"""The training loop's phases and hooks (uavbls.train.Training, uavbls.hooks)."""
+"""The training loop's phases and hooks (uavbls.training.loop.Training, uavbls.training.hooks)."""
 
 from __future__ import annotations
 
 import pytest
 from conftest import tiny_overrides
 
-from uavbls.hooks import Stopwatch, TrainingHook
-from uavbls.loggers import read_metrics
+from uavbls.training.hooks import Stopwatch, TrainingHook
+from uavbls.training.loggers import read_metrics
 
 # tiny_overrides: 256 frames, in batches of 32 (PPO 64), evaluations and checkpoints every 128.
 FRAMES, EVERY = 256, 128
@@ -48,7 +48,7 @@ class Recorder(TrainingHook):
 
 @pytest.mark.parametrize("algo", ["sac", "ppo"])
 def test_hooks_see_every_phase_in_the_loops_order(compose_config, tmp_path, algo):
-    from uavbls.train import Training
+    from uavbls.training.loop import Training
 
     cfg = compose_config([*tiny_overrides(algo), "train.plots=false"])
     batch = cfg.algo.frames_per_batch
@@ -73,7 +73,7 @@ def test_hooks_see_every_phase_in_the_loops_order(compose_config, tmp_path, algo
 
 
 def test_stopwatch_spans_the_batches_after_its_start(compose_config, tmp_path):
-    from uavbls.train import Training
+    from uavbls.training.loop import Training
 
     cfg = compose_config([*tiny_overrides("sac"), "train.plots=false"])
     watch_all, watch_part = Stopwatch(start_frames=64), Stopwatch(start_frames=64, timed_frames=96)
@@ -95,7 +95,7 @@ def test_a_run_built_and_trained_under_no_grad_still_learns(compose_config, tmp_
     notebook under torch.no_grad) cannot turn training into an autograd error."""
     import torch
 
-    from uavbls.train import Training
+    from uavbls.training.loop import Training
 
     cfg = compose_config([*tiny_overrides("sac"), "train.plots=false"])
     with torch.no_grad():

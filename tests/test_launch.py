@@ -1,4 +1,4 @@
-"""uavbls.launch: plain module calls spread by Hydra's launchers, each a fresh process, failures
+"""uavbls.study.launch: plain module calls spread by Hydra's launchers, each a fresh process, failures
 named with their log; the study's runs go through the same multirun (tests/test_store.py)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from uavbls.launch import launch, output_to, write_call_plan
+from uavbls.study.launch import launch, output_to, write_call_plan
 
 
 def json_tool_jobs(tmp_path, documents: dict[str, str]) -> dict[str, dict]:
@@ -48,7 +48,7 @@ def test_jobs_run_as_fresh_processes(tmp_path, monkeypatch):
 def test_a_failing_call_is_named_with_its_log_and_the_others_finish(tmp_path):
     documents = {"good": '{"a": 1}', "broken": "{not json"}
     plan = write_call_plan(tmp_path / "plan.json", tmp_path / "work", json_tool_jobs(tmp_path, documents))
-    with pytest.raises(RuntimeError, match=r"python -m uavbls\.launch failed") as failure:
+    with pytest.raises(RuntimeError, match=r"python -m uavbls\.study\.launch failed") as failure:
         launch(plan, ["broken", "good"], launcher="basic")
     assert "json.tool failed" in str(failure.value) and "broken.log" in str(failure.value)  # the job and its log
     assert json.loads((tmp_path / "good.out").read_text()) == {"a": 1}

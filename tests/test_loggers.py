@@ -9,9 +9,9 @@ import json
 import pytest
 from conftest import REPO, run_cli, tiny_overrides
 
-from uavbls.config import LoggerConfig
-from uavbls.loggers import RunLogger, read_metrics, truncate_metrics
-from uavbls.validation import ConfigError
+from uavbls.config.schema import LoggerConfig
+from uavbls.config.validation import ConfigError
+from uavbls.training.loggers import RunLogger, read_metrics, truncate_metrics
 
 
 def event_scalars(folder) -> dict[str, list[tuple[int, float]]]:

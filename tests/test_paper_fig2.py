@@ -176,7 +176,7 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
     # The report from the store alone, in another folder, needs no run folder; docs= re-renders a
     # page's block. An outside learner's module that imports this one (as SB3's does) loads it a
     # second time beside __main__: the docs step once failed on the two copies' config classes.
-    from uavbls.store import SCHEMA
+    from uavbls.study.store import SCHEMA
 
     (tmp_path / "stand_in_learner.py").write_text(
         "def current(cfg, seed, record):\n"

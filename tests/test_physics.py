@@ -1,4 +1,4 @@
-"""Each function of ``uavbls.physics`` against values computed by hand from its formula.
+"""Each function of ``uavbls.envs.physics`` against values computed by hand from its formula.
 
 Reference numbers come from ``shared/reference/parameters.md`` (derived checks) or are
 recomputed here with ``math`` from the written formula, independently of the implementation.
@@ -11,7 +11,7 @@ import math
 import pytest
 import torch
 
-from uavbls import physics
+from uavbls.envs import physics
 from uavbls.envs.config import ChannelConfig, EnvConfig, UavConfig, WptConfig
 
 F64 = torch.float64

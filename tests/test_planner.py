@@ -6,10 +6,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from uavbls.baselines import make_baseline
 from uavbls.envs import EnvConfig, UavBlsEnv
 from uavbls.envs.config import AreaConfig, ChannelConfig
-from uavbls.scoring import evaluate
+from uavbls.policies.registry import make_baseline
+from uavbls.policies.scoring import evaluate
 
 # Sampled fading and resampled layouts: every random draw of the simulator is exercised.
 RANDOM = EnvConfig(n_sensors=6, horizon_slots=40, layout="resample", channel=ChannelConfig(fading="sampled"))
@@ -121,7 +121,7 @@ def test_a_trained_policy_can_seed_the_planner():
 
 def test_the_reward_bound_is_above_every_policy_and_exact_where_it_can_be():
     from uavbls.envs.config import RewardConfig
-    from uavbls.scoring import reward_upper_bound
+    from uavbls.policies.scoring import reward_upper_bound
 
     env = UavBlsEnv(SMALL, batch_size=4, seed=0)
     for policy in (make_baseline("tour", env), make_baseline("mpc", env, horizon=6, samples=8, hindsight=True)):
@@ -135,7 +135,7 @@ def test_the_reward_bound_is_above_every_policy_and_exact_where_it_can_be():
 
 
 def test_the_planner_is_one_flag_away_in_every_reference_table():
-    from uavbls.scoring import reference_summaries
+    from uavbls.policies.scoring import reference_summaries
 
     env = UavBlsEnv(EnvConfig(n_sensors=4, horizon_slots=6), batch_size=2, seed=0)
     assert "mpc" not in reference_summaries(env, seed=1)

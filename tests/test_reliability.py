@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from conftest import REPO, run_cli, tiny_overrides, wait_for_checkpoint_past
 
-from uavbls.checkpoint import load_checkpoint
-from uavbls.loggers import read_metrics
+from uavbls.training.checkpoint import load_checkpoint
+from uavbls.training.loggers import read_metrics
 
 # 4 envs × 20-slot episodes, 8 steps per batch: every env ends an episode each 160 frames.
 RESUMABLE = [
@@ -152,7 +152,7 @@ def test_resuming_a_finished_run_only_evaluates(tiny_runs, tmp_path):
     ],
 )
 def test_the_summary_says_what_ended_training(compose_config, tmp_path, extra, stopped, frames):
-    from uavbls.train import Training
+    from uavbls.training.loop import Training
 
     cfg = compose_config(
         [*tiny_overrides("sac"), "train.total_frames=100000", "train.eval_every_frames=64", "train.plots=false", *extra]
@@ -163,7 +163,7 @@ def test_the_summary_says_what_ended_training(compose_config, tmp_path, extra, s
 
 
 def test_resuming_a_run_that_stopped_at_its_plateau_only_evaluates(compose_config, tmp_path):
-    from uavbls.train import Training
+    from uavbls.training.loop import Training
 
     cfg = compose_config(
         [

@@ -1,4 +1,4 @@
-"""Replay helpers against independent computations (uavbls/replay.py)."""
+"""Replay helpers against independent computations (uavbls/algos/replay.py)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import MultiStepTransform
 
-from uavbls.config import ReplayConfig
-from uavbls.replay import NStepReturns, annealed_beta, make_replay_buffer, mean_priority
+from uavbls.algos.replay import NStepReturns, annealed_beta, make_replay_buffer, mean_priority
+from uavbls.config.schema import ReplayConfig
 
 
 def random_batch(generator: torch.Generator, envs: int, steps: int) -> TensorDict:

@@ -115,7 +115,7 @@ def test_a_twice_killed_sb3_run_resumes_each_time_to_the_unbroken_runs_record(tm
 def test_a_resume_file_of_another_run_or_older_code_is_refused_by_name(tmp_path):
     import torch
 
-    from uavbls.checkpoint import CheckpointError
+    from uavbls.training.checkpoint import CheckpointError
 
     path = tmp_path / "sb3_ppo_s0.resume.pt"
     torch.save({"format": sb3_reference.RESUME_FORMAT, "key": "k-old", "golden": "g"}, path)

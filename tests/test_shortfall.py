@@ -16,10 +16,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 
-from uavbls import physics
-from uavbls.baselines import make_baseline
-from uavbls.envs import EnvConfig, UavBlsEnv
-from uavbls.scoring import rollout
+from uavbls.envs import EnvConfig, UavBlsEnv, physics
+from uavbls.policies.registry import make_baseline
+from uavbls.policies.scoring import rollout
 
 sys.path.insert(0, str(REPO))
 from experiments import shortfall

@@ -11,9 +11,8 @@ import sys
 import pytest
 from conftest import REPO, TINY, TINY_ALGO, wait_for_checkpoint_past
 
-from uavbls.checkpoint import load_checkpoint, manifest_path
-from uavbls.compose import compose_train_config
-from uavbls.golden import (
+from uavbls.config.compose import compose_train_config
+from uavbls.study.golden import (
     GOLDEN_FILE,
     GOLDEN_KERNEL_ENV,
     GoldenKernelsUnavailable,
@@ -23,8 +22,9 @@ from uavbls.golden import (
     pinned_call,
     read_golden,
 )
-from uavbls.store import NON_DEFINING, read_record, read_study, run_key, stale_reason, write_record
-from uavbls.study import dispatch, write_plan
+from uavbls.study.jobs import dispatch, write_plan
+from uavbls.study.store import NON_DEFINING, read_record, read_study, run_key, stale_reason, write_record
+from uavbls.training.checkpoint import load_checkpoint, manifest_path
 
 
 def test_the_key_ignores_only_settings_that_cannot_move_a_number():
@@ -92,7 +92,7 @@ def test_the_fingerprints_do_not_depend_on_the_kernels_of_the_calling_process():
         REPO / "experiments" / "results" / "store" / "paper_fig2-converged-paper" / "baseline_tour.json"
     )
     script = (
-        "import json, sys\nfrom uavbls.golden import fingerprint\nfrom experiments.paper_fig2 import baseline_fingerprint\n"
+        "import json, sys\nfrom uavbls.study.golden import fingerprint\nfrom experiments.paper_fig2 import baseline_fingerprint\n"
         "print(fingerprint(json.loads(sys.argv[1])), baseline_fingerprint())"
     )
     parent = subprocess.run(
@@ -112,11 +112,11 @@ def test_a_pinned_child_refuses_to_answer_on_unpinned_kernels():
     """The child checks its pin: without it, it names the variables instead of printing a
     fingerprint of other kernels (which a test would compare, and fail on, or worse, skip)."""
     unpinned = {name: value for name, value in os.environ.items() if name not in GOLDEN_KERNEL_ENV}
-    command = [sys.executable, "-m", "uavbls.golden", "--call", "os:getcwd", "[]"]
+    command = [sys.executable, "-m", "uavbls.study.golden", "--call", "os:getcwd", "[]"]
     refused = subprocess.run(command, env=unpinned, capture_output=True, text=True, cwd=REPO)
     assert refused.returncode == 1 and "ATEN_CPU_CAPABILITY" in refused.stderr and "pinned result" not in refused.stdout
     if golden_kernels_supported():
-        assert pinned_call("os:getcwd") == str(REPO)
+        assert pinned_call("os:getcwd") == os.getcwd()  # the child runs where its caller does
 
 
 def test_a_cpu_without_the_golden_kernels_reports_from_the_store_unchecked(monkeypatch):
@@ -124,7 +124,7 @@ def test_a_cpu_without_the_golden_kernels_reports_from_the_store_unchecked(monke
     a report still reads the committed baseline records, while evaluating a baseline refuses."""
     from experiments import paper_fig2
 
-    monkeypatch.setattr("uavbls.golden.golden_kernels_supported", lambda: False)
+    monkeypatch.setattr("uavbls.study.golden.golden_kernels_supported", lambda: False)
     paper_fig2.baseline_fingerprint.cache_clear()
     with pytest.raises(GoldenKernelsUnavailable, match="cannot be recomputed here"):
         pinned_call("os:getcwd")
@@ -194,13 +194,13 @@ def test_study_runs_dispatched_by_submitit_local_executor_write_records_and_are_
     assert stamps[tmp_path / "store" / "sac_s1.json"] == (tmp_path / "store" / "sac_s1.json").stat().st_mtime_ns
 
 
-def test_the_golden_file_names_itself_in_the_store():
-    assert GOLDEN_FILE == REPO / "experiments" / "results" / "store" / "golden.json"
+def test_the_golden_file_ships_with_the_package():
+    assert GOLDEN_FILE == REPO / "uavbls" / "study" / "golden.json"
     assert json.loads(GOLDEN_FILE.read_text())["learners"]
 
 
 def test_a_study_job_that_cannot_train_says_why_in_one_line_and_in_its_log(tmp_path):
-    from uavbls.study import train_run
+    from uavbls.study.jobs import train_run
 
     log = tmp_path / "logs" / "bad_train.log"
     overrides = ["algo=sac", *TINY, "env.uav.tx_power_min_W=20"]  # above tx_power_max_W
@@ -241,7 +241,7 @@ def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_ru
         [
             sys.executable,
             "-m",
-            "uavbls.study",
+            "uavbls.study.jobs",
             "-m",
             f"plan={plan_path}",
             "run=stopped,unbroken",

@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 sys.path.insert(0, str(REPO))
 from experiments.sweep_pareto import NO_SUMMARY, NOT_STARTED, non_dominated, report
 from experiments.sweep_pareto import main as sweep_pareto
-from uavbls.config import Config
+from uavbls.config.schema import Config
 
 HAS_OPTUNA = importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is not None
 needs_optuna = pytest.mark.skipif(

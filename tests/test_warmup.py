@@ -8,13 +8,14 @@ from conftest import tiny_overrides
 from omegaconf import OmegaConf
 
 from uavbls.algos.base import WARMUP_POLICIES
-from uavbls.baselines import BASELINES, make_baseline
-from uavbls.compose import compose_train_config
+from uavbls.config.compose import compose_train_config
+from uavbls.config.validation import ConfigError
 from uavbls.envs import UavBlsEnv
-from uavbls.store import run_key
-from uavbls.train import Training
-from uavbls.validation import ConfigError
-from uavbls.warmup import DEMO_SEED_OFFSET
+from uavbls.policies.baselines import BASELINES
+from uavbls.policies.registry import make_baseline
+from uavbls.study.store import run_key
+from uavbls.training.loop import Training
+from uavbls.training.warmup import DEMO_SEED_OFFSET
 
 
 def test_the_warmup_choices_are_random_and_every_baseline():

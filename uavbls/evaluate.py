@@ -1,4 +1,4 @@
-"""The CLI that re-evaluates a trained run from its folder (the library is ``uavbls.scoring``): ``python -m uavbls.evaluate run_dir=outputs/... [episodes=16 seed=7]``.
+"""The CLI that re-evaluates a trained run from its folder (the library is ``uavbls.policies.scoring``): ``python -m uavbls.evaluate run_dir=outputs/... [episodes=16 seed=7]``.
 
 Rebuilds the env and agent from the run's ``config.yaml``, loads a checkpoint (``best`` by
 default) with ``weights_only=True``, and evaluates the deterministic policy on held-out episode
@@ -25,14 +25,14 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from uavbls.builders import load_run_config, make_agent, make_env, resolve_choices, resolve_device
-from uavbls.checkpoint import CheckpointError, load_checkpoint, manifest_path
-from uavbls.config import Config, EvaluateConfig, to_config
+from uavbls.config.schema import Config, EvaluateConfig, to_config
+from uavbls.config.schemas import register_configs
+from uavbls.config.validation import ConfigError, first_line
 from uavbls.models.networks import sensor_count_dependence
-from uavbls.plots import plot_trajectory
-from uavbls.schemas import register_configs
-from uavbls.scoring import evaluate, reference_summaries, reward_upper_bound, run_summary
-from uavbls.validation import ConfigError, first_line
+from uavbls.policies.scoring import evaluate, reference_summaries, reward_upper_bound, run_summary
+from uavbls.report.plots import plot_trajectory
+from uavbls.training.builders import load_run_config, make_agent, make_env, resolve_choices, resolve_device
+from uavbls.training.checkpoint import CheckpointError, load_checkpoint, manifest_path
 
 register_configs()
 

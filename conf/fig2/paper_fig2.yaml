@@ -16,7 +16,7 @@ variants:
   tqc: {label: TQC, overrides: [algo=tqc]}
   td3: {label: TD3, overrides: [algo=td3]}
   ppo: {label: PPO, overrides: [algo=ppo]}
-  # [PLANNER]'s exploration variant, not in the paper (uavbls/warmup.py): SAC-PP whose warm-up
+  # [PLANNER]'s exploration variant, not in the paper (uavbls/training/warmup.py): SAC-PP whose warm-up
   # flies one noisy Tour episode on every env (256 envs × 200 slots = 51 200 frames) where SAC-PP's
   # flies 10 240 frames of random actions. Train it with algorithms=[sac_pp_tour].
   sac_pp_tour: {label: SAC-PP + Tour warm-up, overrides: [algo=sac_pp, algo.warmup_policy=tour, algo.init_random_frames=51_200]}
@@ -27,7 +27,7 @@ variants:
   ppo_sb3_schedule: {label: PPO at SB3's schedule, overrides: [algo=ppo, train.n_envs=8, algo.frames_per_batch=16_384, algo.minibatch_size=64, algo.epochs=10]}
 algorithms: [sac_pp, sac_per, sac_performer, sac, tqc, td3, ppo]
 
-# Non-learning policies (uavbls/baselines.py), evaluated on the same env, episode seed and episodes.
+# Non-learning policies (uavbls/policies/baselines.py), evaluated on the same env, episode seed and episodes.
 # Greedy uses the issue's "just cover the farthest sensor with data" power; Greedy (P_max) shows
 # what that power rule costs in data.
 baselines:
@@ -37,7 +37,7 @@ baselines:
   greedy: {label: Greedy, name: greedy}
   greedy_full: {label: Greedy (P_max), name: greedy, kwargs: {power: full}}
   tour: {label: Tour, name: tour}
-  # The model-predictive planner on the true simulator at its documented defaults (uavbls/planner.py,
+  # The model-predictive planner on the true simulator at its documented defaults (uavbls/policies/planner.py,
   # docs/algorithms.md): the reference the learners are measured against ("of planner").
   mpc: {label: MPC planner, name: mpc}
 

@@ -1,4 +1,4 @@
-# metrics.jsonl is always written; this adds the wandb backend (uavbls/config.py: LoggerConfig).
+# metrics.jsonl is always written; this adds the wandb backend (uavbls/config/schema.py: LoggerConfig).
 defaults:
   - logger_schema
   - _self_

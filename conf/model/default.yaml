@@ -1,4 +1,4 @@
-# Network widths and the Performer (defaults in uavbls/config.py: ModelConfig).
+# Network widths and the Performer (defaults in uavbls/config/schema.py: ModelConfig).
 defaults:
   - model_schema
   - _self_

@@ -1,4 +1,4 @@
-# Replay buffer (defaults in uavbls/config.py: ReplayConfig).
+# Replay buffer (defaults in uavbls/config/schema.py: ReplayConfig).
 defaults:
   - replay_schema
   - _self_

@@ -24,16 +24,16 @@ from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule, SoftUpdate
 
-from uavbls.compiling import compile_loss
+from uavbls.algos.compiling import compile_loss
+from uavbls.algos.replay import NStepReturns, annealed_beta, make_replay_buffer, mean_priority
+from uavbls.config.validation import Choice, require
 from uavbls.models.networks import ObservationLayout
 from uavbls.models.performer import FeatureRedraw
-from uavbls.replay import NStepReturns, annealed_beta, make_replay_buffer, mean_priority
-from uavbls.validation import Choice, require
 
 if TYPE_CHECKING:
-    from uavbls.config import Config
+    from uavbls.config.schema import Config
 
-# algo.warmup_policy's choices: uniform actions, or a baseline of uavbls.baselines (BASELINES and
+# algo.warmup_policy's choices: uniform actions, or a baseline of uavbls.policies.baselines (BASELINES and
 # "mpc"; tests/test_warmup.py checks the two lists agree).
 WARMUP_POLICIES = ("random", "hover", "sweep", "greedy", "tour", "mpc")
 
@@ -79,9 +79,9 @@ class OffPolicyConfig(AlgoConfig):
     utd_ratio: float = 0.5  # gradient updates per collected frame
     init_random_frames: int = 2048  # warm-up frames (uniformly random actions by default) before learning starts
     # The policy of those warm-up frames: "random" (uniform actions, the papers' warm-up) or a
-    # baseline of uavbls.baselines ("tour", "greedy", "mpc", ...), whose whole episodes, with
+    # baseline of uavbls.policies.baselines ("tour", "greedy", "mpc", ...), whose whole episodes, with
     # Gaussian action noise of std warmup_noise_std, go into the replay buffer as demonstrations
-    # (uavbls.warmup). A labelled exploration variant of [PLANNER], never a default.
+    # (uavbls.training.warmup). A labelled exploration variant of [PLANNER], never a default.
     warmup_policy: str = "random"
     warmup_noise_std: float = 0.3  # in the [-1, 1] action box, clipped to it
     lr_actor: float = 3e-4
@@ -165,7 +165,7 @@ class Algorithm(ABC):
         """Use one collected batch (shape [B, T]); return metrics as 0-d tensors (no host sync)."""
 
     def compile_loss(self, fn: Callable[..., Any]) -> Callable[..., Any]:
-        """``fn`` under ``torch.compile`` when ``compile.enabled`` (``uavbls.compiling``)."""
+        """``fn`` under ``torch.compile`` when ``compile.enabled`` (``uavbls.algos.compiling``)."""
         return compile_loss(fn, self.config.compile, self.device)
 
     def optimize(self, loss: torch.Tensor, *groups: str) -> None:

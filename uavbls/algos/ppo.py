@@ -17,8 +17,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from uavbls.algos.base import AlgoConfig, Algorithm
+from uavbls.config.validation import require
 from uavbls.models.networks import make_stochastic_actor, make_value_network
-from uavbls.validation import require
 
 
 @dataclass

@@ -15,8 +15,8 @@ from tensordict import TensorDictBase
 from torchrl.objectives import SACLoss
 
 from uavbls.algos.base import LossFunction, OffPolicyAlgorithm, OffPolicyConfig
+from uavbls.config.validation import convert_choices, require
 from uavbls.models.networks import make_q_network, make_stochastic_actor
-from uavbls.validation import convert_choices, require
 
 
 @dataclass

@@ -19,8 +19,8 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
 from uavbls.algos.base import LossFunction, OffPolicyAlgorithm, OffPolicyConfig
+from uavbls.config.validation import convert_choices, require
 from uavbls.models.networks import make_deterministic_actor, make_q_network
-from uavbls.validation import convert_choices, require
 
 
 @dataclass

@@ -15,8 +15,8 @@ from tensordict import TensorDictBase
 from torchrl.objectives import TQCLoss
 
 from uavbls.algos.sac import Sac, SacConfig
+from uavbls.config.validation import require
 from uavbls.models.networks import make_q_network
-from uavbls.validation import require
 
 
 @dataclass

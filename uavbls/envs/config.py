@@ -1,10 +1,10 @@
 """Typed schema of the simulator's parameters: the defaults are the scenario of
 ``shared/reference/parameters.md`` (documented with sources in ``docs/model.md``).
 
-Each group is a dataclass; Hydra stores them in its ConfigStore (``uavbls.config``), so a
+Each group is a dataclass; Hydra stores them in its ConfigStore (``uavbls.config.schema``), so a
 misspelled key or a wrongly typed value fails when the config is composed, and
 ``__post_init__`` rejects out-of-range or inconsistent values with a message naming the field.
-A field with a closed set of string choices is typed with a :class:`~uavbls.validation.Choice`
+A field with a closed set of string choices is typed with a :class:`~uavbls.config.validation.Choice`
 enum, so a value outside it fails at composition too.
 """
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from uavbls import physics
-from uavbls.validation import Choice, ConfigError, convert_choices, require, require_positive
+from uavbls.config.validation import Choice, ConfigError, convert_choices, require, require_positive
+from uavbls.envs import physics
 
 __all__ = ["Access", "ConfigError", "EnvConfig", "Fading", "FairnessOver", "Layout", "Observation"]
 
@@ -166,7 +166,7 @@ class UavConfig:
         return math.sqrt(self.weight_N / (2 * self.air_density_kg_m3 * self.rotor_disc_area_m2))
 
     def propulsion_kwargs(self) -> dict[str, float]:
-        """Keyword arguments of :func:`uavbls.physics.rotary_wing_power_W`."""
+        """Keyword arguments of :func:`uavbls.envs.physics.rotary_wing_power_W`."""
         return {
             "blade_profile_W": self.blade_profile_W,
             "induced_W": self.induced_W,

@@ -1,7 +1,7 @@
 """The UAV–BLS system as a natively batched TorchRL environment.
 
 All state lives in tensors of leading size ``B`` on one device; ``_step`` is a fixed sequence of
-vectorised physics calls (``uavbls.physics``) with no Python loop over environments or sensors.
+vectorised physics calls (``uavbls.envs.physics``) with no Python loop over environments or sensors.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from uavbls import physics
+from uavbls.envs import physics
 from uavbls.envs.config import EnvConfig
 
 # Per-slot metrics every step returns, in SI units (scalars per env unless noted).

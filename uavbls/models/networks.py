@@ -13,7 +13,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import Tensor, nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
-from uavbls.config import ModelConfig
+from uavbls.config.schema import ModelConfig
 from uavbls.envs.uav_bls import ObservationLayout
 from uavbls.models.performer import PerformerEncoder
 

@@ -1,7 +1,7 @@
 """Demonstrations for an off-policy learner's warm-up: ``algo.warmup_policy=<baseline>``.
 
 Instead of ``algo.init_random_frames`` frames of uniformly random actions, a baseline of
-``uavbls.baselines`` (the Tour, Greedy, the MPC planner, ...) flies whole episodes on a batch of
+``uavbls.policies.baselines`` (the Tour, Greedy, the MPC planner, ...) flies whole episodes on a batch of
 ``train.n_envs`` envs of its own (episode seed ``seed + DEMO_SEED_OFFSET``, so the training env's
 random stream is untouched), each action perturbed by Gaussian noise of ``algo.warmup_noise_std``
 (clipped to the action box) so that the rows differ, and every transition goes into the replay
@@ -19,8 +19,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
+from uavbls.config.validation import ConfigError
 from uavbls.envs import unwrap
-from uavbls.validation import ConfigError
 
 DEMO_SEED_OFFSET = 7_919  # the demonstrations' episode seed is the run's seed plus this
 
@@ -63,8 +63,8 @@ def demonstration_episodes(config) -> int:
 def demonstrate(config, choices, agent, device: torch.device) -> int:
     """Fill ``agent``'s replay buffer with ``config.algo.warmup_policy``'s noisy episodes (at least
     ``init_random_frames`` frames, whole episodes); returns the frames it added."""
-    from uavbls.baselines import make_baseline
-    from uavbls.builders import make_env
+    from uavbls.policies.registry import make_baseline
+    from uavbls.training.builders import make_env
 
     algo = config.algo
     episodes = demonstration_episodes(config)

@@ -7,7 +7,7 @@ A caller writes a *plan* (JSON) naming its jobs and launches a Hydra app over th
 so that ``joblib`` spreads them over local lanes, ``submitit_local`` over a local pool and
 ``slurm_cluster`` (``conf/hydra/launcher/slurm_cluster.yaml``, submitit's SLURM launcher with this
 project's settings; ``submitit_slurm`` is the plugin's own) over a SLURM cluster. Two apps use
-it: ``uavbls.study`` (a study's runs, trained or reused through the results store) and this
+it: ``uavbls.study.jobs`` (a study's runs, trained or reused through the results store) and this
 module's own, for jobs that are plain module calls (``experiments.bench_quality``'s wall-clock
 trials): each job of its plan is ``{"module": ..., "args": [...]}`` and runs as a fresh
 ``python -m <module> <args>`` process, its output in ``<work_dir>/logs/<name>.log``.
@@ -32,7 +32,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig
 
-log = logging.getLogger("uavbls.launch")
+log = logging.getLogger("uavbls.study.launch")
 LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
 # A job name is one value of a Hydra sweep: a plain word (never a number, null or true) with no
 # character that Hydra's override grammar reads as syntax.
@@ -146,13 +146,19 @@ def launch(
 ) -> None:
     """Run the named module calls of a plan (:func:`write_call_plan`), each a fresh process."""
     multirun(
-        "uavbls.launch", plan_path, "job", names, launcher=launcher, jobs=jobs, launcher_overrides=launcher_overrides
+        "uavbls.study.launch",
+        plan_path,
+        "job",
+        names,
+        launcher=launcher,
+        jobs=jobs,
+        launcher_overrides=launcher_overrides,
     )
 
 
 @dataclass
 class LaunchJobConfig:
-    """Arguments of ``python -m uavbls.launch``: one job per ``job`` of a multirun over job names."""
+    """Arguments of ``python -m uavbls.study.launch``: one job per ``job`` of a multirun over job names."""
 
     plan: str = MISSING  # the plan (JSON) of module calls, written by write_call_plan
     job: str = MISSING  # the name of the call this job runs

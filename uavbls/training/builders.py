@@ -18,10 +18,10 @@ from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, RewardSum, TransformedEnv
 
 from uavbls.algos import Algorithm, get_algorithm
-from uavbls.config import Config
+from uavbls.config.schema import Config
+from uavbls.config.validation import ConfigError, first_line
 from uavbls.envs import ObservationLayout, UavBlsEnv, unwrap
 from uavbls.models.networks import history_length, observation_width
-from uavbls.validation import ConfigError, first_line
 
 ACTION_DIM = 3  # (a^x, a^y, P_w), the env's action (eq. 10)
 

@@ -11,7 +11,7 @@ A record is reused only while it still describes what the code would train now:
 
 - its **key**, a hash of the resolved training config without the settings that cannot change a
   number (logger, run name, progress bar, plots, checkpoint cadence), matches the planned run's;
-- its **golden fingerprint** matches the committed one of its learner (``uavbls.golden``): a code
+- its **golden fingerprint** matches the committed one of its learner (``uavbls.study.golden``): a code
   change that moves a tiny training run's numbers changes that fingerprint and so retires every
   record of that learner, while a refactor that moves none keeps them.
 """
@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -92,23 +91,6 @@ def git_commit(repo: Path) -> str:
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if dirty else "")
-
-
-def platform_info() -> dict[str, Any]:
-    """This process's torch and CPU kernels, for the record it writes: torch, MKL and oneDNN pick
-    vector kernels by the CPU, and a run comes out a few ulps apart on each set (``uavbls.golden``
-    pins them for its fingerprints; a study run takes the machine's own). MKL's and oneDNN's own
-    choice is not observable; their pinning variables are recorded when set."""
-    import torch
-
-    from uavbls.golden import GOLDEN_KERNEL_ENV  # here: uavbls.golden imports this module
-
-    return {
-        "machine": platform.machine(),
-        "torch": torch.__version__,
-        "aten_kernels": torch.backends.cpu.get_cpu_capability(),
-        "kernel_env": {name: os.environ[name] for name in GOLDEN_KERNEL_ENV if name in os.environ},
-    }
 
 
 def read_record(path: Path) -> dict[str, Any] | None:

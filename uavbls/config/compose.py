@@ -1,6 +1,6 @@
 """Training configs composed as ``python -m uavbls.train`` composes them, from Python.
 
-Its own module (not :mod:`uavbls.study`, which runs as ``__main__`` in a launcher's job): the
+Its own module (not :mod:`uavbls.study.jobs`, which runs as ``__main__`` in a launcher's job): the
 per-process cache below is pickled by reference when a job function that uses it is sent to a
 worker, and a reference into ``__main__`` would not resolve there.
 """
@@ -52,7 +52,7 @@ def compose_train_config(overrides: list[str]) -> DictConfig:
 @functools.lru_cache(maxsize=64)
 def _composed_train_config(overrides: tuple[str, ...]) -> DictConfig:
     """``conf/config.yaml`` composed with ``overrides``, once per process (callers get copies)."""
-    from uavbls.schemas import register_configs
+    from uavbls.config.schemas import register_configs
 
     register_configs()
     return compose_config(CONF_DIR, "config", list(overrides))

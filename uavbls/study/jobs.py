@@ -4,9 +4,9 @@ A study (``experiments.paper_fig2``, ``experiments.transfer_study``) writes a *p
 naming every run with its ``uavbls.train`` overrides, the held-out episodes it is scored on, the
 store folder and the committed golden fingerprints. It then launches
 
-    python -m uavbls.study -m plan=<plan.json> run=<name>,<name>,... hydra/launcher=<launcher>
+    python -m uavbls.study.jobs -m plan=<plan.json> run=<name>,<name>,... hydra/launcher=<launcher>
 
-so that Hydra's launcher plugins spread the runs (``uavbls.launch``): ``joblib`` over local lanes,
+so that Hydra's launcher plugins spread the runs (``uavbls.study.launch``): ``joblib`` over local lanes,
 ``submitit_local`` over a local pool, ``slurm_cluster`` (``conf/hydra/launcher/slurm_cluster.yaml``)
 over a SLURM cluster. Each job trains or reuses its one run (:func:`train_or_reuse`): a record in the store
 whose key and golden fingerprint match is kept; otherwise the run trains (resuming its own
@@ -37,11 +37,12 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from uavbls.compose import compose_train_config
-from uavbls.launch import multirun, output_to
-from uavbls.store import eval_curve, platform_info, read_record, run_key, stale_reason, write_record
+from uavbls.config.compose import compose_train_config
+from uavbls.study.golden import platform_info
+from uavbls.study.launch import multirun, output_to
+from uavbls.study.store import eval_curve, read_record, run_key, stale_reason, write_record
 
-log = logging.getLogger("uavbls.study")
+log = logging.getLogger("uavbls.study.jobs")
 
 
 # ---------------------------------------------------------------------------- the plan
@@ -62,8 +63,8 @@ def write_plan(path: Path, plan: dict[str, Any]) -> Path:
 # ---------------------------------------------------------------------------- one job
 def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     """Make sure the store holds a current record of run ``name``; returns what was done."""
-    from uavbls.checkpoint import drop_replay
-    from uavbls.loggers import read_metrics
+    from uavbls.training.checkpoint import drop_replay
+    from uavbls.training.loggers import read_metrics
 
     if name not in plan["runs"]:
         raise ValueError(f"run={name!r} is not in the plan (it has {sorted(plan['runs'])})")
@@ -158,10 +159,10 @@ def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Pa
     no second interpreter's imports), or its ``resume=<run_dir>`` when the folder holds a checkpoint;
     the output goes to ``log_path``. An expected failure raises one line naming the run and log; a
     stop signal, once the run's checkpoint is saved, exits the job with 128 + its number."""
-    from uavbls.builders import load_run_config
-    from uavbls.checkpoint import CheckpointError, has_checkpoint
-    from uavbls.train import Interrupted, NonFiniteError, error_message, run
-    from uavbls.validation import ConfigError
+    from uavbls.config.validation import ConfigError
+    from uavbls.training.builders import load_run_config
+    from uavbls.training.checkpoint import CheckpointError, has_checkpoint
+    from uavbls.training.loop import Interrupted, NonFiniteError, error_message, run
 
     resume = has_checkpoint(run_dir / "checkpoints")  # resumed runs continue bit for bit (docs/reliability.md)
     command = f"resume={run_dir}" if resume else " ".join([*overrides, f"hydra.run.dir={run_dir}"])
@@ -191,10 +192,10 @@ def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, 
     writes ``<run_dir>/evaluation/eval_summary.json``, its output to ``log_path``."""
     import torch
 
-    from uavbls.checkpoint import CheckpointError
-    from uavbls.config import EvaluateConfig
+    from uavbls.config.schema import EvaluateConfig
+    from uavbls.config.validation import ConfigError
     from uavbls.evaluate import evaluate_run
-    from uavbls.validation import ConfigError
+    from uavbls.training.checkpoint import CheckpointError
 
     args = EvaluateConfig(
         run_dir=str(run_dir),
@@ -215,14 +216,14 @@ def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, 
 
 def dispatch(plan_path: Path, names: list[str], **launch: Any) -> None:
     """Run every named run of the plan through ``hydra/launcher=<launcher>`` and wait for them
-    (``launch``: :func:`uavbls.launch.multirun`'s ``launcher``, ``jobs``, ``launcher_overrides``, ``log_path``)."""
-    multirun("uavbls.study", plan_path, "run", names, **launch)
+    (``launch``: :func:`uavbls.study.launch.multirun`'s ``launcher``, ``jobs``, ``launcher_overrides``, ``log_path``)."""
+    multirun("uavbls.study.jobs", plan_path, "run", names, **launch)
 
 
 # ---------------------------------------------------------------------------- the Hydra app
 @dataclass
 class StudyJobConfig:
-    """Arguments of ``python -m uavbls.study``: one job per ``run`` of a multirun over run names."""
+    """Arguments of ``python -m uavbls.study.jobs``: one job per ``run`` of a multirun over run names."""
 
     plan: str = MISSING  # the study's plan (JSON), written by the study
     run: str = MISSING  # the name of the run this job trains or reuses

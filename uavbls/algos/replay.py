@@ -8,7 +8,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer, TensorDictReplayBuffer
 from torchrl.data.postprocs import MultiStep
 
-from uavbls.config import ReplayConfig
+from uavbls.config.schema import ReplayConfig
 
 
 def make_replay_buffer(

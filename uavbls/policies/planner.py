@@ -29,9 +29,9 @@ from dataclasses import asdict, dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from uavbls.baselines import BaselinePolicy, make_baseline
+from uavbls.config.validation import Choice, convert_choices
 from uavbls.envs.uav_bls import SimulatorState, UavBlsEnv, unwrap
-from uavbls.validation import Choice, convert_choices
+from uavbls.policies.baselines import BaselinePolicy, make_heuristic
 
 
 class PlanMethod(Choice):
@@ -85,7 +85,7 @@ class MpcPolicy(BaselinePolicy):
         custom = seed_policy if seed_policy is not None and not isinstance(seed_policy, str) else None
         self.settings = MpcConfig(seed_policy="custom" if custom is not None else seed_policy, **settings)
         if isinstance(seed_policy, str):  # the seed's progress (the Tour's next stop) is carried with the episode
-            keys = make_baseline(seed_policy, env).out_keys
+            keys = make_heuristic(seed_policy, env).out_keys
             self.out_keys = ["action", *(k for k in keys if k != "action")]
         self.env = unwrap(env)
         self._custom_seed = custom
@@ -118,8 +118,8 @@ class MpcPolicy(BaselinePolicy):
             if self._custom_seed is not None:
                 self._seed = self._tail_policy = self._custom_seed
             elif self.settings.seed_policy is not None:
-                self._seed = make_baseline(self.settings.seed_policy, self._seed_sim)
-                self._tail_policy = make_baseline(self.settings.seed_policy, self._sim)
+                self._seed = make_heuristic(self.settings.seed_policy, self._seed_sim)
+                self._tail_policy = make_heuristic(self.settings.seed_policy, self._sim)
         assert self._seed_sim is not None
         return self._sim, self._seed_sim
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import torch
 
-from uavbls.validation import first_line
+from uavbls.config.validation import first_line
 
 FORMAT_VERSION = 2
 NAMES = ("latest", "best", "diagnostic_nonfinite")

@@ -1,4 +1,4 @@
-"""Hooks into the training loop's phases (``uavbls.train.Training``): watch or extend a run
+"""Hooks into the training loop's phases (``uavbls.training.loop.Training``): watch or extend a run
 without copying its loop.
 
 Per collected batch the loop runs *collect → learn → evaluate (when due) → log → checkpoint
@@ -11,14 +11,26 @@ a no-op here: override the ones you need.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import torch
 
 if TYPE_CHECKING:
     from tensordict import TensorDictBase
 
-    from uavbls.train import Training
+    from uavbls.algos import Algorithm
+    from uavbls.config.schema import Config
+
+
+class Training(Protocol):
+    """What a hook reads of the run that calls it (``uavbls.training.loop.Training`` is one): named
+    here so that the hooks need not import the loop that imports them."""
+
+    config: Config  # the run's typed config
+    device: torch.device
+    agent: Algorithm  # frames, updates, its policies and optimisers
+    eval_s: float  # seconds spent evaluating so far, kept out of the training clock
+    last_eval: dict[str, float]  # the latest held-out evaluation's eval/ metrics
 
 
 class TrainingHook:

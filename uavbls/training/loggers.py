@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from uavbls.config import LoggerConfig
+from uavbls.config.schema import LoggerConfig
 
 if TYPE_CHECKING:
     from torchrl.record.loggers import Logger

@@ -2,7 +2,7 @@
 
 Each YAML file under ``conf/`` starts from one of these schemas (``defaults: [<group>_schema]``),
 so an unknown key, a wrongly typed value or a string outside a field's closed set of choices (a
-:class:`~uavbls.validation.Choice` enum) fails when the config is composed, and
+:class:`~uavbls.config.validation.Choice` enum) fails when the config is composed, and
 :func:`to_config` (called before anything is built) runs the ``__post_init__`` range checks.
 Network input/output shapes never live here: they come from the env specs.
 """
@@ -17,8 +17,7 @@ from typing import Any, TypeVar, overload
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from uavbls.envs.config import EnvConfig
-from uavbls.validation import (
+from uavbls.config.validation import (
     Choice,
     ConfigError,
     convert_choices,
@@ -27,6 +26,7 @@ from uavbls.validation import (
     require_device,
     require_finite_numbers,
 )
+from uavbls.envs.config import EnvConfig
 
 T = TypeVar("T")
 
@@ -218,7 +218,7 @@ class TrainConfig:
     # Stop after this many seconds of training (evaluation time excluded) at the next batch, then
     # checkpoint, evaluate and report as at the end; resume= continues toward total_frames.
     max_wall_s: float | None = None
-    # Stop once the evaluation reward has flattened (uavbls.stats.plateau_reached): the mean of the
+    # Stop once the evaluation reward has flattened (uavbls.report.stats.plateau_reached): the mean of the
     # last plateau_window evaluations exceeds the mean of the plateau_window before them by less
     # than plateau_tolerance (reward units), and their standard deviation is below it too.
     # null: never; train to total_frames or max_wall_s.
@@ -337,7 +337,7 @@ class EvaluateConfig:
     episodes: int = 16  # evaluated in parallel as one batch
     seed: int | None = None  # episode seed; None = training seed + 2 × eval.seed_offset (held out)
     device: str = "cpu"  # "cpu" | "cuda" | "cuda:N" | "auto"
-    # Also score the model-predictive planner (uavbls.planner, its defaults) on the same episodes,
+    # Also score the model-predictive planner (uavbls.policies.planner, its defaults) on the same episodes,
     # beside the Tour and Greedy: ≈ 0.3 s per slot for 8 episodes on one CPU core (docs/algorithms.md)
     planner: bool = False
     # Evaluate on another scenario than the run's (zero-shot transfer): only the env.* keys given

@@ -95,8 +95,8 @@ REFERENCE_POLICIES: tuple[tuple[str, str, dict[str, Any]], ...] = (
 def reference_summaries(env: EnvBase, *, seed: int, planner: bool = False) -> dict[str, dict[str, float]]:
     """Each reference policy's evaluation summary on the episodes of ``seed`` (on resampled
     layouts too: the Tour plans each episode's own map); ``planner`` adds the model-predictive
-    planner (``uavbls.planner`` at its defaults), which costs far more than the others."""
-    from uavbls.baselines import make_baseline
+    planner (``uavbls.policies.planner`` at its defaults), which costs far more than the others."""
+    from uavbls.policies.registry import make_baseline
 
     policies = [*REFERENCE_POLICIES, *([("mpc", "mpc", {})] if planner else [])]
     return {label: evaluate(env, make_baseline(name, env, **kwargs), seed=seed)[0] for label, name, kwargs in policies}
@@ -107,7 +107,7 @@ def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:
     every generated bit collected, fairness 1 in every slot, propulsion at the speed of least
     power within the move limits and the least transmit power P_min^U, no penalty [dimensionless].
     ``generated_bits``: the episodes' generated data (episodes,) [bit]."""
-    from uavbls import physics
+    from uavbls.envs import physics
 
     uav, rw, slots = config.uav, config.reward, config.horizon_slots
     top_speed = (uav.max_move_x_m**2 + uav.max_move_y_m**2) ** 0.5 / config.slot_s

@@ -22,14 +22,14 @@ import tensordict
 import torch
 import torchrl
 
-from uavbls.compose import compose_train_config
-from uavbls.config import Config, to_config
-from uavbls.hooks import TrainingHook
+from uavbls.config.compose import compose_train_config
+from uavbls.config.schema import Config, to_config
+from uavbls.training.hooks import TrainingHook
 
 if TYPE_CHECKING:
-    from uavbls.train import Training
+    from uavbls.training.loop import Training
 
-# Under the overrides of every benchmark's config (``uavbls.compose.compose_train_config``): the
+# Under the overrides of every benchmark's config (``uavbls.config.compose.compose_train_config``): the
 # logger off, on the CPU unless the overrides say otherwise, and in the per-frame regime, which
 # the benchmarks of docs/performance.md measure (``regime=parallel`` measures the default).
 BENCHMARK_DEFAULTS = ["logger=none", "device=cpu", "regime=per_frame"]
@@ -88,7 +88,7 @@ def agent_with_filled_buffer(
     """(config, env, agent) of ``overrides``, seeded, with a random rollout of ``n_envs`` envs
     stored in the agent's buffer: by default enough distinct transitions for two batches. The
     set-up every update benchmark starts from."""
-    from uavbls.builders import make_agent, make_env, resolve_choices, seed_everything
+    from uavbls.training.builders import make_agent, make_env, resolve_choices, seed_everything
 
     device = torch.device(device)
     config = to_config(
@@ -200,11 +200,11 @@ def first_time_reaching(points: list[dict[str, float]], threshold: float) -> flo
 
 def run_trial(name: str, overrides: list[str], seed: int, budget_s: float) -> dict[str, Any]:
     """Train ``overrides`` (over :data:`TRIAL_DEFAULTS`) on ``seed`` in this process through
-    ``uavbls.train.Training`` for ``budget_s`` training wall seconds (``train.max_wall_s``), and
+    ``uavbls.training.loop.Training`` for ``budget_s`` training wall seconds (``train.max_wall_s``), and
     return its record: the learning curve, the final evaluation, the references (Tour, Greedy at
     full power, random) of the run's own report on its held-out episodes, and the first time the
     curve reached Greedy and the Tour."""
-    from uavbls.train import Training
+    from uavbls.training.loop import Training
 
     cfg = compose_train_config([*TRIAL_DEFAULTS, *overrides, f"seed={seed}", f"train.max_wall_s={budget_s}"])
     curve = Curve()

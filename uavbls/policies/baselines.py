@@ -17,7 +17,7 @@ reports as a metric), which is privileged information beyond the paper's observa
 default ``target="nearest"`` uses only the flags.
 
     policy = make_baseline("tour", env)
-    summary, per_episode, trajectory = uavbls.scoring.evaluate(env, policy, seed=7)
+    summary, per_episode, trajectory = uavbls.policies.scoring.evaluate(env, policy, seed=7)
 """
 
 from __future__ import annotations
@@ -31,8 +31,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 
-from uavbls import physics
-from uavbls.envs import unwrap
+from uavbls.envs import physics, unwrap
 from uavbls.envs.config import EnvConfig, UavConfig
 from uavbls.envs.uav_bls import action_from_tx_power
 
@@ -397,13 +396,9 @@ BASELINES: dict[str, type[BaselinePolicy]] = {
 }
 
 
-def make_baseline(name: str, env, **kwargs) -> BaselinePolicy:
-    """The baseline ``name`` (a key of :data:`BASELINES`, or ``"mpc"``: the planner of
-    ``uavbls.planner``) for ``env``; ``kwargs`` go to its constructor."""
-    if name == "mpc":
-        from uavbls.planner import MpcPolicy  # it builds on this module
-
-        return MpcPolicy(env, **kwargs)
+def make_heuristic(name: str, env, **kwargs) -> BaselinePolicy:
+    """The heuristic baseline ``name`` (a key of :data:`BASELINES`) for ``env``; ``kwargs`` go to
+    its constructor. ``uavbls.policies.registry.make_baseline`` adds the planner."""
     if name not in BASELINES:
-        raise ValueError(f"baseline={name!r} is invalid: must be one of {sorted([*BASELINES, 'mpc'])}")
+        raise ValueError(f"baseline={name!r} is invalid: must be one of {sorted(BASELINES)}")
     return BASELINES[name](env, **kwargs)

@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from uavbls.validation import ConfigError
+from uavbls.config.validation import ConfigError
 
 if TYPE_CHECKING:
-    from uavbls.config import CompileConfig
+    from uavbls.config.schema import CompileConfig
 
 # Modes whose compiled code runs under CUDA graphs on a GPU.
 CUDA_GRAPH_MODES = ("reduce-overhead", "max-autotune")

@@ -11,7 +11,7 @@ from __future__ import annotations
 from hydra.core.config_store import ConfigStore
 
 from uavbls.algos import ALGORITHMS
-from uavbls.config import Config, EvaluateConfig, LoggerConfig, ModelConfig, ReplayConfig
+from uavbls.config.schema import Config, EvaluateConfig, LoggerConfig, ModelConfig, ReplayConfig
 from uavbls.envs.config import EnvConfig
 
 
