@@ -79,12 +79,12 @@ def run_sb3(learner: str, point: str, seed: int, budget_s: float, eval_every_s: 
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from experiments.sb3_reference import Clock, sb3_eval_policy, sb3_model
     from uavbls.config.compose import compose_train_config
     from uavbls.config.schema import to_config
     from uavbls.policies.scoring import evaluate, reference_summaries
     from uavbls.training.benchmarking import TRIAL_DEFAULTS, first_time_reaching
     from uavbls.training.builders import make_env, resolve_choices
+    from uavbls.training.sb3 import Clock, sb3_eval_policy, sb3_model
 
     torch.set_num_threads(1)
     # Our config with an MLP actor gives the env config and the evaluation episodes SB3 is held to.

@@ -3,7 +3,8 @@ and scored on that study's held-out episodes: the outside reference of [PLANNER]
 learner above SB3 PPO's plateau", docs/algorithms.md).
 
 ``python -m experiments.sb3_reference profile=converged observation=rich [--seeds 0 1 2] [--work-dir DIR]``
-(the positional arguments are ``experiments.paper_fig2`` overrides: they name the study)
+(the positional arguments are ``experiments.paper_fig2`` overrides: they name the study; the rules it is held
+to, and whether a record still stands, are ``uavbls.study.external``'s)
 
 **The same rules as our PPO in that study.** The env config, the curve's evaluation episodes
 (``eval.episodes`` of ``seed + eval.seed_offset``), the evaluation cadence
@@ -20,7 +21,7 @@ is the one after a whole update, and the last evaluation is the policy that is s
 **Records.** Each finished seed writes ``sb3_ppo_s<seed>.json`` into the study's store folder, in
 the record format of ``uavbls.study.jobs`` (curve against frames and seconds, held-out scores on the
 study's ``eval_episodes`` of ``eval_seed``), and is reused while its key (env, SB3 settings and
-version, seed, budgets, episodes) matches. ``experiments.paper_fig2`` lists it as an *external*
+version, seed, budgets, episodes) matches. The study (``uavbls.study``) lists it as an *external*
 policy beside the learners (``external`` in ``conf/fig2/paper_fig2.yaml``); it never trains it. The
 model is saved in ``--work-dir``.
 
@@ -48,140 +49,21 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import OmegaConf
 
-from uavbls.study.store import digest, git_commit, read_record, stale_reason, write_record
+from uavbls.envs import UavBlsEnv
+from uavbls.policies.scoring import evaluate, reference_summaries
+from uavbls.report.stats import plateau_reached
+from uavbls.study.external import VARIANT, Rules, study_rules
+from uavbls.study.golden import baseline_fingerprint
+from uavbls.study.plan import compose_fig2, store_folder, typed_env
+from uavbls.study.store import code_commit, digest, read_record, stale_reason, write_record
+from uavbls.training.sb3 import N_ENVS, Clock, missing_sb3_message, sb3_eval_policy, sb3_model
 
 log = logging.getLogger("sb3_reference")
 REPO = Path(__file__).resolve().parents[1]
-VARIANT = "sb3_ppo"  # its id in the study's tables and its records' names
-N_ENVS = 8  # SB3's PPO examples (and bench_quality): 8 environments, each 2048 steps a rollout
-ROLLOUT_FRAMES = N_ENVS * 2048  # frames of one SB3 PPO rollout at its defaults
-
-
-def missing_sb3_message() -> str | None:
-    """Why SB3 cannot be imported (with the install command), or None."""
-    try:
-        import stable_baselines3  # noqa: F401
-    except ImportError as error:
-        return f"Stable-Baselines3 is needed ({error}): pip install -e '.[bench]'"
-    return None
-
-
-# ---------------------------------------------------------------------------------------- SB3
-class Clock:
-    """Training seconds with evaluations cut out (``already``: seconds of an earlier, resumed part)."""
-
-    def __init__(self, already: float = 0.0) -> None:
-        self.start, self.paused = time.perf_counter() - already, 0.0
-
-    def seconds(self) -> float:
-        return time.perf_counter() - self.start - self.paused
-
-    def pause(self):
-        started = time.perf_counter()
-        return lambda: setattr(self, "paused", self.paused + time.perf_counter() - started)
-
-
-def sb3_model(learner: str, env_config: Any, seed: int):
-    """SB3's SAC (one env) or PPO (``N_ENVS`` envs) at its defaults on the Gymnasium view of ``env_config``."""
-    from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.logger import Logger
-
-    from uavbls.envs.gym import ENV_ID
-
-    if learner == "sb3_sac":
-        env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"config": env_config})
-        model = SAC("MlpPolicy", env, seed=seed, device="cpu")
-    elif learner == "sb3_ppo":
-        env = make_vec_env(ENV_ID, n_envs=N_ENVS, seed=seed, env_kwargs={"config": env_config})
-        model = PPO("MlpPolicy", env, seed=seed, device="cpu")
-    else:
-        raise ValueError(f"learner={learner!r} is not an SB3 learner: sb3_sac or sb3_ppo")
-    # SB3's default logger makes a folder in /tmp on every learn() even with nothing to write.
-    model.set_logger(Logger(folder=None, output_formats=[]))
-    return model
-
-
-def sb3_eval_policy(model):
-    """A TorchRL-style policy (``td["observation"]`` → ``td["action"]``) acting as ``model.predict``
-    would, deterministically, on a batch of episodes at once."""
-    low, high = (torch.as_tensor(b) for b in (model.action_space.low, model.action_space.high))
-
-    def policy(td):
-        with torch.no_grad():
-            action = model.policy._predict(td["observation"], deterministic=True)
-        if model.policy.squash_output:  # SAC: tanh output in [-1, 1] → the box
-            action = low + 0.5 * (action + 1.0) * (high - low)
-        td["action"] = torch.clamp(action, low, high)
-        return td
-
-    return policy
 
 
 # ---------------------------------------------------------------------------------------- one seed
-@dataclasses.dataclass
-class Rules:
-    """What the study's ``ppo`` run of this seed is held to, and so SB3's PPO too."""
-
-    env: dict[str, Any]  # the env config, resolved
-    curve_episodes: int
-    curve_seed: int  # seed + eval.seed_offset
-    eval_every_frames: int
-    plateau_window: int | None
-    plateau_tolerance: float
-    frame_cap: int
-    held_out_seed: int
-    held_out_episodes: int
-
-
-def study_rules(cfg: Any, seed: int) -> Rules:
-    """The rules of the ``ppo`` run of ``seed`` in the Fig. 2 study ``cfg``, composed as the study
-    composes them; refused where SB3's rollouts cannot keep them."""
-    from experiments.paper_fig2 import plan_runs
-    from uavbls.config.compose import compose_train_config
-    from uavbls.config.schema import to_config
-
-    ppo = dataclasses.replace(cfg, algorithms=["ppo"], seeds=[seed])
-    (run,) = plan_runs(ppo)
-    composed = compose_train_config(run.overrides)
-    config = to_config(composed)
-    rules = Rules(
-        env=OmegaConf.to_container(composed.env, resolve=True),  # as paper_fig2's study_env has it
-        curve_episodes=config.eval.episodes,
-        curve_seed=seed + config.eval.seed_offset,
-        eval_every_frames=config.train.eval_every_frames,
-        plateau_window=config.train.plateau_window,
-        plateau_tolerance=config.train.plateau_tolerance,
-        frame_cap=config.train.total_frames,
-        held_out_seed=cfg.eval_seed,
-        held_out_episodes=cfg.eval_episodes,
-    )
-    for name in ("eval_every_frames", "frame_cap"):
-        if getattr(rules, name) % ROLLOUT_FRAMES:
-            raise ValueError(
-                f"{cfg.name}: its PPO's {name}={getattr(rules, name)} is not a multiple of SB3's rollout of "
-                f"{ROLLOUT_FRAMES} frames ({N_ENVS} envs × 2048 steps), so SB3 could not be held to it; "
-                "use a profile whose PPO cadence and cap are (converged, held_out)"
-            )
-    return rules
-
-
-def current(cfg: Any, seed: int, record: dict[str, Any]) -> str | None:
-    """Why ``record`` does not stand for SB3's PPO on ``seed`` of study ``cfg`` today (None: it
-    does): made under other rules, or before a change to the env or the baselines' code moved
-    their numbers (``paper_fig2.baseline_fingerprint``). Needs no SB3 (the docs check it in CI)."""
-    from experiments.paper_fig2 import checkable_baseline_fingerprint
-
-    if record["config"].get("rules") != dataclasses.asdict(study_rules(cfg, seed)):
-        return "made under other rules (env, episodes, cadence, plateau or cap)"
-    fingerprint = checkable_baseline_fingerprint()
-    if fingerprint is not None and record.get("golden") != fingerprint:
-        return f"retired: the env or the baselines moved (fingerprint {record.get('golden')})"
-    return None
-
-
 def record_key(rules: Rules, seed: int) -> str:
     import stable_baselines3
 
@@ -285,11 +167,6 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     in ``work_dir`` where there is one, and return its record."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from experiments.paper_fig2 import typed_env
-    from uavbls.envs import UavBlsEnv
-    from uavbls.policies.scoring import evaluate, reference_summaries
-    from uavbls.report.stats import plateau_reached
-
     torch.set_num_threads(1)
     env_config = typed_env(rules.env)
     model = sb3_model(VARIANT, env_config, seed)
@@ -358,7 +235,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
         "seed": seed,
         "key": key,
         "golden": golden,  # the env and baselines' fingerprint: a change that moves them retires this record
-        "commit": git_commit(REPO),
+        "commit": code_commit(),
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "config": {"rules": dataclasses.asdict(rules), "sb3": {"class": "PPO", "n_envs": N_ENVS, "defaults": True}},
         "stopped": stopped[0],
@@ -384,10 +261,6 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
 def held_out_evaluation(rules: Rules, policy):
     """``policy`` on the study's held-out episodes, as its baselines are scored: (summary,
     per-episode values, trajectory of episode 0)."""
-    from experiments.paper_fig2 import typed_env
-    from uavbls.envs import UavBlsEnv
-    from uavbls.policies.scoring import evaluate
-
     env = UavBlsEnv(typed_env(rules.env), batch_size=rules.held_out_episodes, seed=0)
     return evaluate(env, policy, seed=rules.held_out_seed)
 
@@ -405,8 +278,6 @@ def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | Non
 
     A record whose key matches but which an env or baseline change retired is scored again from
     its saved model: the same numbers keep it (a refactor), other numbers train it anew."""
-    from experiments.paper_fig2 import baseline_fingerprint, compose_fig2, store_folder
-
     cfg = compose_fig2(fig2_overrides)
     store = store_folder(cfg)
     work = work_dir or REPO / "outputs" / "sb3_reference" / cfg.name

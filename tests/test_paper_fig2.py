@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import sys
 
 import numpy as np
@@ -16,7 +15,8 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 sys.path.insert(0, str(REPO))
-from experiments.paper_fig2 import Fig2Config, plan_runs
+from uavbls.study.config import Fig2Config
+from uavbls.study.plan import plan_runs
 
 FIG2_CONF = REPO / "conf" / "fig2"
 OUTPUTS = (
@@ -84,7 +84,7 @@ def test_run_order_changes_the_dispatch_order_only():
 
 
 def test_learning_curves_hold_a_stopped_runs_last_evaluation():
-    from experiments.paper_fig2 import Policy, learning_curves
+    from uavbls.report.analysis import Policy, learning_curves
 
     short = (np.array([0.0, 10.0]), np.array([0.0, 10.0]))  # stopped at 10 s
     long = (np.array([0.0, 20.0]), np.array([0.0, 40.0]))
@@ -97,7 +97,7 @@ def test_learning_curves_hold_a_stopped_runs_last_evaluation():
 def test_a_policys_intervals_do_not_move_when_another_policy_lands():
     """The prose quotes intervals from these tables: one policy's must stay put while the other
     learners' runs land (they once shared one random stream, so every landing moved them all)."""
-    from experiments.paper_fig2 import METRICS, OBJECTIVE, Policy, statistics
+    from uavbls.report.analysis import METRICS, OBJECTIVE, Policy, statistics
 
     rng = np.random.default_rng(7)
 
@@ -174,18 +174,11 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
     assert (out / "results.md").read_text() == table
 
     # The report from the store alone, in another folder, needs no run folder; docs= re-renders a
-    # page's block. An outside learner's module that imports this one (as SB3's does) loads it a
-    # second time beside __main__: the docs step once failed on the two copies' config classes.
+    # page's block. An outside learner's record that the study's rules cannot stand for is left out.
     from uavbls.study.store import SCHEMA
 
-    (tmp_path / "stand_in_learner.py").write_text(
-        "def current(cfg, seed, record):\n"
-        "    import experiments.paper_fig2\n\n"
-        "    return 'a stand-in that is never current'\n"
-    )
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
     (store / "sb3_ppo_s0.json").write_text(json.dumps({"schema": SCHEMA}))
-    study = f"profile=tiny store_dir={store} external.sb3_ppo.module=stand_in_learner"
+    study = f"profile=tiny store_dir={store}"
     page = tmp_path / "page.md"
     opening = f"<!-- generated: python -m experiments.paper_fig2 {study} -->\n"
     page.write_text(f"Intro.\n\n{opening}stale\n<!-- end generated -->\n")
@@ -197,14 +190,15 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
     assert (elsewhere / "results.md").read_text() == table.replace(
         " profile=tiny`", f" {study.replace(f' store_dir={store}', '')}`"
     )
-    assert "sb3_ppo_s0 is left out: a stand-in that is never current" in only.stdout + only.stderr
+    assert "sb3_ppo_s0 is left out: cannot be held to this study's rules" in only.stdout + only.stderr
     rendered = page.read_text()
     assert rendered.startswith(f"Intro.\n\n{opening}") and "stale" not in rendered
     assert "| SAC-PP | learning | 2 |" in rendered
 
 
 def test_the_paper_claims_are_checked_on_the_metric_each_is_stated_for():
-    from experiments.paper_fig2 import Policy, paper_claims
+    from uavbls.report.analysis import Policy
+    from uavbls.report.claims import paper_claims
 
     # reward, data [bit], energy [J], fairness per policy, chosen so that the answers are known
     table = {
@@ -268,7 +262,8 @@ def test_the_paper_claims_are_checked_on_the_metric_each_is_stated_for():
 def test_the_planner_aim_is_met_only_at_or_above_the_planner_and_a_thousand_times_faster():
     from types import SimpleNamespace
 
-    from experiments.paper_fig2 import OBJECTIVE, planner_aim
+    from uavbls.report.analysis import OBJECTIVE
+    from uavbls.report.tables import planner_aim
 
     def result(rewards: dict[str, float]) -> dict:
         policies = [SimpleNamespace(id=i, label=i.upper(), kind="learning") for i in rewards]
@@ -288,7 +283,9 @@ def test_the_planner_aim_is_met_only_at_or_above_the_planner_and_a_thousand_time
 def test_the_states_table_compares_each_learner_on_the_same_episodes():
     from types import SimpleNamespace
 
-    from experiments.paper_fig2 import COLLECTED_SHARE, OBJECTIVE, PLANNER, states_table
+    from uavbls.policies.registry import PLANNER
+    from uavbls.report.analysis import COLLECTED_SHARE, OBJECTIVE
+    from uavbls.report.tables import states_table
 
     rng = np.random.default_rng(3)
     rich_scores, paper_scores = rng.normal(300, 20, (3, 4)), rng.normal(250, 20, (2, 4))

@@ -8,14 +8,13 @@ from __future__ import annotations
 import functools
 import json
 import re
-import sys
 
 import numpy as np
 import pytest
 from conftest import REPO
 
-sys.path.insert(0, str(REPO))
-from experiments.paper_fig2 import DOC_BLOCK, cached_report, render_docs
+from uavbls.report.docs import DOC_BLOCK, render_docs
+from uavbls.report.study_report import cached_report
 
 PAPER, RICH = "profile=converged observation=paper", "profile=converged observation=rich"
 BLOCKS = {

@@ -16,7 +16,11 @@ from conftest import REPO, run_cli
 from omegaconf import OmegaConf
 
 from experiments import sb3_reference
-from experiments.paper_fig2 import OBJECTIVE, compose_fig2, external_aim, external_records
+from uavbls.report.analysis import OBJECTIVE
+from uavbls.report.tables import external_aim
+from uavbls.study import external
+from uavbls.study.plan import compose_fig2
+from uavbls.study.records import external_records
 
 # The tiny profile with a PPO cadence and cap that SB3's rollouts (8 envs × 2048 steps) can keep
 TINY_SB3 = [
@@ -47,7 +51,7 @@ def test_sb3_ppo_is_held_to_the_study_ppo_runs_rules_and_its_record_is_reused(tm
     assert record["curve"]["frames"] == [8 * 2048] and record["frames"] == 8 * 2048
     assert record["stopped"] == "total_frames" and (tmp_path / "work" / "sb3_ppo_s0.zip").exists()
     cfg = compose_fig2([*TINY_SB3, f"out_dir={out}"])
-    assert sb3_reference.current(cfg, 0, record) is None  # what the docs check, without SB3
+    assert external.current(cfg, 0, record) is None  # what the docs check, without SB3
     stamp = path.stat().st_mtime_ns
     again = run_cli("experiments.sb3_reference", args, cwd=REPO, timeout=300)
     assert again.returncode == 0 and "reusing its record" in again.stderr
@@ -134,7 +138,7 @@ def test_a_resume_file_of_another_run_or_older_code_is_refused_by_name(tmp_path)
 
 def test_a_cadence_sb3_cannot_keep_is_refused_by_name():
     with pytest.raises(ValueError, match=r"eval_every_frames=128 is not a multiple of SB3's rollout of 16384"):
-        sb3_reference.study_rules(compose_fig2(["profile=tiny"]), 0)
+        external.study_rules(compose_fig2(["profile=tiny"]), 0)
 
 
 def test_without_sb3_the_reference_says_how_to_install_it(monkeypatch):
@@ -155,8 +159,8 @@ def test_without_sb3_the_reference_says_how_to_install_it(monkeypatch):
 
 def test_only_current_records_are_shown(tmp_path, monkeypatch):
     cfg = compose_fig2([*TINY_SB3, f"out_dir={tmp_path}"])
-    rules = dataclasses.asdict(sb3_reference.study_rules(cfg, 0))
-    monkeypatch.setattr("experiments.paper_fig2.baseline_fingerprint", lambda: "today")
+    rules = dataclasses.asdict(external.study_rules(cfg, 0))
+    monkeypatch.setattr("uavbls.study.external.checkable_baseline_fingerprint", lambda: "today")
 
     def write(seed: int, record_rules: dict, golden: str) -> None:
         record = {"schema": 1, "key": f"k{seed}", "golden": golden, "config": {"rules": record_rules}}
@@ -192,9 +196,10 @@ def test_the_learners_above_an_outside_learners_plateau_are_named():
 def test_an_outside_learner_moves_no_other_number_of_the_study(monkeypatch):
     import numpy as np
 
-    from experiments import paper_fig2
-    from experiments.paper_fig2 import METRICS, Policy, analyse
     from uavbls.envs.config import EnvConfig
+    from uavbls.report import study_report
+    from uavbls.report.analysis import METRICS, Policy
+    from uavbls.report.study_report import analyse
 
     rng = np.random.default_rng(0)
 
@@ -213,13 +218,13 @@ def test_an_outside_learner_moves_no_other_number_of_the_study(monkeypatch):
     outside = policy("sb3_ppo", "external", 3, 320.0)
     outside.curves = [(np.array([1e5, 9e5]), np.array([100.0, 350.0]))] * 3  # a longer run than any of ours
     baselines = {"tour": [{"held_out": {"per_episode": {"generated_bits": [1e8] * 6}}}]}
-    monkeypatch.setattr(paper_fig2, "convergence", lambda policies, cfg: {})
-    monkeypatch.setattr(paper_fig2, "paper_claims", lambda policies, stats, speed: [])
+    monkeypatch.setattr(study_report, "convergence", lambda policies, cfg: {})
+    monkeypatch.setattr(study_report, "paper_claims", lambda policies, stats, speed: [])
     cfg = compose_fig2(["profile=tiny", "n_boot=200"])
     env = OmegaConf.to_container(OmegaConf.structured(EnvConfig(n_sensors=4, horizon_slots=20)))
     results = []
     for extra in ([], [outside]):
-        monkeypatch.setattr(paper_fig2, "collect", lambda *args, extra=extra: [*ours[:2], *extra, ours[2]])
+        monkeypatch.setattr(study_report, "collect", lambda *args, extra=extra: [*ours[:2], *extra, ours[2]])
         results.append(analyse(cfg, {}, baselines, {}, "x", env))
     without, with_outside = results
     for name in ("means", "iqm", "probability_of_improvement"):

@@ -92,7 +92,7 @@ def test_the_fingerprints_do_not_depend_on_the_kernels_of_the_calling_process():
         REPO / "experiments" / "results" / "store" / "paper_fig2-converged-paper" / "baseline_tour.json"
     )
     script = (
-        "import json, sys\nfrom uavbls.study.golden import fingerprint\nfrom experiments.paper_fig2 import baseline_fingerprint\n"
+        "import json, sys\nfrom uavbls.study.golden import baseline_fingerprint, fingerprint\n"
         "print(fingerprint(json.loads(sys.argv[1])), baseline_fingerprint())"
     )
     parent = subprocess.run(
@@ -122,18 +122,18 @@ def test_a_pinned_child_refuses_to_answer_on_unpinned_kernels():
 def test_a_cpu_without_the_golden_kernels_reports_from_the_store_unchecked(monkeypatch):
     """ARM or an x86 CPU before AVX2: fingerprints cannot be taken there, which is said by name;
     a report still reads the committed baseline records, while evaluating a baseline refuses."""
-    from experiments import paper_fig2
+    from uavbls.study import golden, plan, records
 
     monkeypatch.setattr("uavbls.study.golden.golden_kernels_supported", lambda: False)
-    paper_fig2.baseline_fingerprint.cache_clear()
+    golden.baseline_fingerprint.cache_clear()
     with pytest.raises(GoldenKernelsUnavailable, match="cannot be recomputed here"):
         pinned_call("os:getcwd")
-    cfg = paper_fig2.compose_fig2(["profile=converged", "observation=paper"])
-    env = paper_fig2.study_env(cfg, {})
-    records = paper_fig2.baseline_records(cfg, env, paper_fig2.store_folder(cfg), train=False)
-    assert set(records) == set(cfg.baselines) and all(records.values())
+    cfg = plan.compose_fig2(["profile=converged", "observation=paper"])
+    env = plan.study_env(cfg, {})
+    stored = records.baseline_records(cfg, env, plan.store_folder(cfg), train=False)
+    assert set(stored) == set(cfg.baselines) and all(stored.values())
     with pytest.raises(GoldenKernelsUnavailable):
-        paper_fig2.baseline_records(cfg, env, paper_fig2.store_folder(cfg), train=True)
+        records.baseline_records(cfg, env, plan.store_folder(cfg), train=True)
 
 
 def test_a_run_gives_the_same_numbers_on_a_loaded_machine():

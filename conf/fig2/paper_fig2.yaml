@@ -1,10 +1,17 @@
 # `python -m experiments.paper_fig2 profile=converged|held_out|readme|quick|full|tiny`: the paper's Fig. 2 regenerated.
-# Every field is documented in its schema, experiments/paper_fig2.py: Fig2Config; a profile
+# Every field is documented in its schema, uavbls/study/config.py: Fig2Config; a profile
 # (conf/fig2/profile/) sets the budget, and any field can be overridden on the command line.
 defaults:
   - fig2_schema
   - _self_
   - profile: quick
+
+# Where the study lives in a clone: its command, its records (committed as they land) and the
+# planner's decision timings (python -m experiments.bench_decision). Relative to the folder the
+# study is started in.
+command: python -m experiments.paper_fig2
+store_dir: experiments/results/store/${name}
+decision_bench: experiments/results/bench_decision.json
 
 # The learning policies of Fig. 2 and the two ablations of SAC-PP (docs/usage.md), each defined by
 # its uavbls.train overrides. `algorithms` picks the ones trained, in the order of the figures.
@@ -44,7 +51,7 @@ baselines:
 # Learners trained outside this project's code, shown (kind "external") beside ours wherever the
 # store holds their records for the study, on the same env and held-out episodes; never trained here.
 external:
-  sb3_ppo: {label: SB3 PPO, module: experiments.sb3_reference}
+  sb3_ppo: {label: SB3 PPO}  # trained by python -m experiments.sb3_reference; held to uavbls.study.external's rules
 
 hydra:
   run:

@@ -13,6 +13,7 @@ from hydra.core.config_store import ConfigStore
 from uavbls.algos import ALGORITHMS
 from uavbls.config.schema import Config, EvaluateConfig, LoggerConfig, ModelConfig, ReplayConfig
 from uavbls.envs.config import EnvConfig
+from uavbls.study.config import Fig2Config, LaunchJobConfig, StudyJobConfig
 
 
 def register_configs() -> None:
@@ -20,6 +21,9 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
+    cs.store(name="fig2_schema", node=Fig2Config)  # the studies (conf/fig2/)
+    cs.store(name="study_job_schema", node=StudyJobConfig)
+    cs.store(name="launch_job_schema", node=LaunchJobConfig)
     cs.store(group="env", name="env_schema", node=EnvConfig)
     cs.store(group="model", name="model_schema", node=ModelConfig)
     cs.store(group="replay", name="replay_schema", node=ReplayConfig)

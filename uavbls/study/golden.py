@@ -13,8 +13,10 @@ and the studies retrain what moved.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
+import logging
 import os
 import platform
 import subprocess
@@ -25,7 +27,13 @@ from typing import Any
 
 import torch
 
+from uavbls.envs import UavBlsEnv
+from uavbls.envs.config import AreaConfig, EnvConfig
+from uavbls.policies.registry import make_baseline
+from uavbls.policies.scoring import evaluate
 from uavbls.study.store import digest
+
+log = logging.getLogger("uavbls.study.golden")
 
 # The committed fingerprints ship with the code they fingerprint (``--file`` reads another).
 GOLDEN_FILE = Path(__file__).resolve().with_name("golden.json")
@@ -80,6 +88,8 @@ def algo_of(overrides: list[str]) -> str:
 
 def golden_numbers(overrides: list[str], observation: str) -> dict[str, Any]:
     """Every number a tiny run of ``overrides`` logs (timings excluded) and its final evaluation."""
+    # Here, not at the top: the training stack is only needed where a fingerprint is taken (the
+    # pinned child), and every study module imports this one for its fingerprints' file.
     from uavbls.config.compose import compose_train_config
     from uavbls.training.loggers import read_metrics
     from uavbls.training.loop import Training
@@ -157,6 +167,36 @@ def run_pinned_child(function: str, args: list[Any]) -> int:
     module, name = function.split(":")
     print(RESULT_PREFIX + str(getattr(importlib.import_module(module), name)(*args)))
     return 0
+
+
+@functools.cache  # a function of the code alone: every store block a render reads shares it
+def baseline_fingerprint() -> str:
+    """The numbers of a short Tour and Greedy on a tiny env, on the golden runs' pinned CPU kernels
+    (scalar kernels move them): a change to the env or the baselines moves it."""
+    return pinned_call("uavbls.study.golden:baseline_fingerprint_here")
+
+
+def baseline_fingerprint_here() -> str:
+    """``baseline_fingerprint`` in this process."""
+    env = UavBlsEnv(EnvConfig(n_sensors=4, horizon_slots=20, area=AreaConfig()), batch_size=2, seed=0)
+    small_planner = {"horizon": 3, "samples": 4, "iterations": 1, "elites": 2}
+    scores = {name: evaluate(env, make_baseline(name, env), seed=1)[1] for name in ("tour", "greedy", "sweep")}
+    scores["mpc"] = evaluate(env, make_baseline("mpc", env, **small_planner), seed=1)[1]
+    # The paper's density over more slots: float32 rounding of the geometry (e.g. the cover
+    # power's slant distance) shows in a few of its episodes, where the tiny env may not reach.
+    dense = UavBlsEnv(EnvConfig(n_sensors=20, horizon_slots=60, area=AreaConfig()), batch_size=8, seed=0)
+    scores["dense"] = {name: evaluate(dense, make_baseline(name, dense), seed=1)[1] for name in ("greedy", "tour")}
+    return digest(scores)
+
+
+def checkable_baseline_fingerprint() -> str | None:
+    """``baseline_fingerprint``, or None on a CPU that cannot take it (logged): a report then reads
+    the stored baseline records unchecked, while evaluating a baseline needs the fingerprint."""
+    try:
+        return baseline_fingerprint()
+    except GoldenKernelsUnavailable as reason:
+        log.warning("%s; the stored baseline records are read unchecked", reason)
+        return None
 
 
 def platform_info() -> dict[str, Any]:

@@ -28,16 +28,15 @@ import shutil
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import hydra
-from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from uavbls.config.compose import compose_train_config
+from uavbls.config.schemas import register_configs
 from uavbls.study.golden import platform_info
 from uavbls.study.launch import multirun, output_to
 from uavbls.study.store import eval_curve, read_record, run_key, stale_reason, write_record
@@ -221,15 +220,7 @@ def dispatch(plan_path: Path, names: list[str], **launch: Any) -> None:
 
 
 # ---------------------------------------------------------------------------- the Hydra app
-@dataclass
-class StudyJobConfig:
-    """Arguments of ``python -m uavbls.study.jobs``: one job per ``run`` of a multirun over run names."""
-
-    plan: str = MISSING  # the study's plan (JSON), written by the study
-    run: str = MISSING  # the name of the run this job trains or reuses
-
-
-ConfigStore.instance().store(name="study_job_schema", node=StudyJobConfig)
+register_configs()
 
 
 @hydra.main(config_path="pkg://uavbls.conf", config_name="study_job", version_base="1.3")

@@ -24,16 +24,16 @@ import subprocess
 import sys
 import traceback
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import hydra
-from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, DictConfig
+from omegaconf import DictConfig
+
+from uavbls.config.schemas import register_configs
+from uavbls.study.config import LAUNCHERS
 
 log = logging.getLogger("uavbls.study.launch")
-LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
 # A job name is one value of a Hydra sweep: a plain word (never a number, null or true) with no
 # character that Hydra's override grammar reads as syntax.
 JOB_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_./-]*")
@@ -156,15 +156,7 @@ def launch(
     )
 
 
-@dataclass
-class LaunchJobConfig:
-    """Arguments of ``python -m uavbls.study.launch``: one job per ``job`` of a multirun over job names."""
-
-    plan: str = MISSING  # the plan (JSON) of module calls, written by write_call_plan
-    job: str = MISSING  # the name of the call this job runs
-
-
-ConfigStore.instance().store(name="launch_job_schema", node=LaunchJobConfig)
+register_configs()
 
 
 @hydra.main(config_path="pkg://uavbls.conf", config_name="launch_job", version_base="1.3")

@@ -93,6 +93,12 @@ def git_commit(repo: Path) -> str:
     return head + ("+dirty" if dirty else "")
 
 
+def code_commit() -> str:
+    """The commit of the code that runs: :func:`git_commit` of this package's folder (``unknown``
+    for an installed wheel, which is in no repository)."""
+    return git_commit(Path(__file__).resolve().parent)
+
+
 def read_record(path: Path) -> dict[str, Any] | None:
     """The record at ``path``, or None if there is none; a damaged one is an error naming the file."""
     if not path.is_file():

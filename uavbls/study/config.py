@@ -1,0 +1,146 @@
+"""The typed config of a study (``conf/fig2/``): its learners, baselines, seeds, budget and
+held-out episodes, and the constants every study shares."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from omegaconf import MISSING
+
+# Hydra launchers that spread a study's jobs (uavbls.study.launch): joblib (local lanes), submitit_local
+# (a local pool), slurm_cluster or submitit_slurm (a SLURM cluster), basic (one at a time).
+LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
+# The held-out episodes' seed of every study: no training or tuning run draws its episodes from it.
+HELD_OUT_SEED = 20_250_702
+
+
+@dataclass
+class VariantConfig:
+    """One learning policy: its name in figures and the ``uavbls.train`` overrides that define it."""
+
+    label: str = MISSING
+    overrides: list[str] = field(default_factory=list)
+
+
+@dataclass
+class BaselineConfig:
+    """One non-learning policy of ``uavbls.policies.baselines``."""
+
+    label: str = MISSING
+    name: str = MISSING  # a key of uavbls.policies.baselines.BASELINES
+    kwargs: dict[str, Any] = field(default_factory=dict)  # constructor arguments
+    seeded: bool = False  # True: one "run" per experiment seed (the policy's own randomness)
+
+
+@dataclass
+class ExternalConfig:
+    """A learner trained outside this project's code, shown beside ours where the store holds its
+    records for the study (``<id>_s<seed>.json``, on the same env and held-out episodes), held to
+    the rules of the study's PPO (``uavbls.study.external``); the study never trains it."""
+
+    label: str = MISSING
+
+
+@dataclass
+class Fig2Config:
+    """Arguments of ``python -m experiments.paper_fig2``; profiles in ``conf/fig2/profile/`` set the
+    budget. Registered as ``fig2_schema`` by ``uavbls.config.schemas``. Relative paths are read
+    from the folder the study is started in (the clone's root for the committed studies)."""
+
+    name: str = "paper_fig2"  # experiment name: the wandb group of every run, and its folder in the store
+    out_dir: str = (
+        "outputs/${name}"  # figures, tables, the plan and logs; run folders under <out_dir>/runs/ (not in git)
+    )
+    store_dir: str = MISSING  # the results store's folder of this study (committed; conf/fig2 sets it)
+    command: str = MISSING  # the command that runs the study, as its tables and the docs' blocks quote it
+    report_only: bool = False  # true: regenerate the outputs from the store alone, training nothing
+    docs: str | None = None  # a Markdown file whose generated blocks are re-rendered afterwards (docs/results.md)
+    variants: dict[str, VariantConfig] = field(default_factory=dict)  # every known learning policy
+    algorithms: list[str] = field(default_factory=list)  # the variants trained, in figure order
+    baselines: dict[str, BaselineConfig] = field(default_factory=dict)  # non-learning policies, in figure order
+    external: dict[str, ExternalConfig] = field(default_factory=dict)  # outside learners (kind "external")
+    reference: str = "sac_pp"  # the policy whose probability of improvement over each other one is reported
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    # The order the runs are dispatched in: "learner" (each learner's seeds in turn) or "seed"
+    # (every learner's seed s before any learner's next seed, so a study that stops part-way holds
+    # every learner). Which runs, and their numbers, do not depend on it.
+    run_order: str = "learner"
+    total_frames: int = MISSING  # environment steps per run (set by the profile): the frame cap
+    frame_caps: dict[str, int] = field(
+        default_factory=dict
+    )  # a learner's own frame cap, by variant (else total_frames)
+    observation: str = "paper"  # env.observation of every run: the paper's state, or rich (the Markov one)
+    # train.plateau_window / plateau_tolerance of every run: stop once the held-out evaluation reward,
+    # taken every train.eval_every_frames, has flattened (uavbls.report.stats.plateau_reached); null: train
+    # to the frame cap. Both count frames, never seconds, so a result does not depend on the machine.
+    plateau_window: int | None = None
+    plateau_tolerance: float = 10.0
+    curve_key: str = "eval/episode_reward"  # panel (a)'s metric: a key of the runs' held-out evaluations
+    curve_axis: str = "frames"  # panel (a)'s x axis: environment frames, or train_s (seconds of training)
+    train_overrides: list[str] = field(default_factory=list)  # given to every run (e.g. a smaller env)
+    algo_overrides: dict[str, list[str]] = field(default_factory=dict)  # extra overrides per algo=<name>
+    logger: str = "wandb"  # logger of the training runs (wandb runs offline unless logger.mode=online)
+    threads: int = 1  # torch threads per run
+    # Hydra launcher that runs the training jobs (uavbls.study.jobs): joblib (local lanes), submitit_local
+    # (a local pool), slurm_cluster or submitit_slurm (a SLURM cluster), basic (one at a time).
+    launcher: str = "joblib"
+    launcher_overrides: list[str] = field(default_factory=list)  # e.g. [hydra.launcher.partition=cpu]
+    # joblib lanes; None = CPU cores // threads (2 on the project's 2-core machine). Each run is
+    # seeded on its own and budgeted in frames, so the results do not depend on it.
+    jobs: int | None = None
+    device: str = "cpu"  # device of training and evaluation ("auto" picks CUDA when present)
+    eval_episodes: int = 16  # held-out episodes per policy (one batch)
+    eval_seed: int = HELD_OUT_SEED  # their episode seed, shared by every policy; differs from training seeds
+    checkpoint: str = "latest"  # evaluated checkpoint: the end of training, not selected on eval seeds
+    curve_points: int = 50  # points of the common step grid of the learning curves
+    confidence: float = 0.95
+    n_boot: int = 2000  # bootstrap replicates
+    stats_seed: int = 0
+    # Where ``python -m experiments.bench_decision`` keeps the planner's and the learners' decision
+    # times, which the planner tables quote (a missing file: not measured).
+    decision_bench: str = MISSING
+
+    def __post_init__(self) -> None:
+        if self.jobs is not None and self.jobs < 1:
+            raise ValueError(
+                f"jobs={self.jobs!r} is invalid: must be an integer >= 1, or null for CPU cores // threads"
+            )
+        if self.observation not in ("paper", "rich"):
+            raise ValueError(f"observation={self.observation!r} is invalid: must be 'paper' or 'rich'")
+        if not self.curve_key.startswith("eval/"):
+            raise ValueError(f"curve_key={self.curve_key!r} is invalid: the store keeps the eval/ curves only")
+        if self.run_order not in ("learner", "seed"):
+            raise ValueError(f"run_order={self.run_order!r} is invalid: must be 'learner' or 'seed'")
+        if self.curve_axis not in ("frames", "train_s"):
+            raise ValueError(f"curve_axis={self.curve_axis!r} is invalid: must be 'frames' or 'train_s'")
+        if self.launcher not in LAUNCHERS:
+            raise ValueError(f"launcher={self.launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
+        unknown = set(self.frame_caps) - set(self.variants)
+        if self.variants and unknown:
+            raise ValueError(f"frame_caps names {sorted(unknown)}, which are not variants ({sorted(self.variants)})")
+
+
+def budget(cfg: Fig2Config) -> str:
+    """Each run's training budget, in words."""
+    caps = {cfg.frame_caps.get(v, cfg.total_frames) for v in cfg.algorithms}
+    cap = f"{caps.pop()} frames" if len(caps) == 1 else "a frame cap per learner"
+    if cfg.plateau_window is None:
+        return cap
+    return f"until a plateau (window {cfg.plateau_window}, tolerance {cfg.plateau_tolerance:g}) or {cap}"
+
+
+@dataclass
+class StudyJobConfig:
+    """Arguments of ``python -m uavbls.study.jobs``: one job per ``run`` of a multirun over run names."""
+
+    plan: str = MISSING  # the study's plan (JSON), written by the study
+    run: str = MISSING  # the name of the run this job trains or reuses
+
+
+@dataclass
+class LaunchJobConfig:
+    """Arguments of ``python -m uavbls.study.launch``: one job per ``job`` of a multirun over job names."""
+
+    plan: str = MISSING  # the plan (JSON) of module calls, written by write_call_plan
+    job: str = MISSING  # the name of the call this job runs
