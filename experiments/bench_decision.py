@@ -36,17 +36,18 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from torchrl.modules import ProbabilisticActor
 
 from uavbls.config.compose import compose_train_config
 from uavbls.config.schema import to_config
 from uavbls.policies.registry import make_baseline
+from uavbls.study.config import HELD_OUT_SEED
+from uavbls.study.plan import compose_fig2
 from uavbls.training.benchmarking import BENCHMARK_DEFAULTS, interleaved_ms, machine_info, write_json
 
 REPO = Path(__file__).resolve().parents[1]
-EPISODE_SEED = 20250702  # the episodes the timed state comes from
+EPISODE_SEED = HELD_OUT_SEED  # the episodes the timed state comes from
 WARM_SLOTS = 10  # slots flown (by the planner) before timing, so the state is a mid-episode one
 # Each study's scenario, as the overrides its runs train under, and its held-out episodes, the
 # batch a decision is made for (conf/fig2/profile/*.yaml: train_overrides, observation, eval_episodes).
@@ -60,7 +61,7 @@ SCENARIOS = {
 
 def variants() -> dict[str, list[str]]:
     """The Fig. 2 learners by id, each as its ``uavbls.train`` overrides."""
-    spec = OmegaConf.load(REPO / "conf" / "fig2" / "paper_fig2.yaml").variants
+    spec = compose_fig2([]).variants
     return {name: list(v.overrides) for name, v in spec.items()}
 
 

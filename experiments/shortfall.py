@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import time
 from pathlib import Path
@@ -53,17 +52,18 @@ import torch
 from omegaconf import OmegaConf
 
 from uavbls.envs import UavBlsEnv, unwrap
-from uavbls.policies.registry import make_baseline
+from uavbls.policies.registry import PLANNER, make_baseline
 from uavbls.policies.scoring import rollout
-from uavbls.study.store import git_commit
+from uavbls.study.config import HELD_OUT_SEED
+from uavbls.study.plan import compose_fig2
+from uavbls.study.store import git_commit, parse_run_folder_name
 
 REPO = Path(__file__).resolve().parents[1]
-EPISODES, EVAL_SEED, CHECKPOINT = 32, 20_250_702, "latest"  # the converged study's held-out episodes
+EPISODES, EVAL_SEED, CHECKPOINT = 32, HELD_OUT_SEED, "latest"  # the converged study's held-out episodes
 STORE = REPO / "experiments" / "results" / "store" / "paper_fig2-converged-paper"
 STARVED_SHARE = 0.05  # a sensor that got less than this share of its generated data is "starved"
 HOVER_SPEED_M_S = 1.0  # a slot whose move is slower than this counts as hovering
 TERMS = ("energy", "data", "fairness", "boundary")
-PLANNER = "mpc"
 # The non-learning policies: (id, label, baseline name, constructor arguments), as the study builds them.
 BASELINES = (
     (PLANNER, "MPC planner", "mpc", {}),
@@ -77,11 +77,8 @@ SPLIT_GAP_OVER = 0.05
 
 def variant_label(variant: str) -> str:
     """The study's label of a variant (conf/fig2/paper_fig2.yaml), or its id."""
-    variants = OmegaConf.load(REPO / "conf" / "fig2" / "paper_fig2.yaml").variants
+    variants = compose_fig2([]).variants
     return variants[variant].label if variant in variants else variant
-
-
-RUN_NAME = re.compile(r"^(?P<variant>.+)_s(?P<seed>\d+)-(?P<key>[0-9a-f]+)$")
 
 
 # ---------------------------------------------------------------------------- measuring one rollout
@@ -295,10 +292,8 @@ def finished_runs(runs_dir: Path, checkpoint: str = CHECKPOINT) -> list[Path]:
 
 def run_identity(run_dir: Path) -> tuple[str, int | None, str | None]:
     """(variant, seed, key) from a study's folder name ``<variant>_s<seed>-<key>``."""
-    match = RUN_NAME.match(run_dir.name)
-    if match is None:
-        return run_dir.name, None, None
-    return match["variant"], int(match["seed"]), match["key"]
+    parsed = parse_run_folder_name(run_dir.name)
+    return (run_dir.name, None, None) if parsed is None else parsed
 
 
 def load_learner(run_dir: Path, *, episodes: int, device: torch.device, checkpoint: str = CHECKPOINT):

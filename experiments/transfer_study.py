@@ -39,9 +39,11 @@ from typing import Any
 import numpy as np
 
 from uavbls.config.compose import compose_train_config
+from uavbls.policies.registry import PLANNER
+from uavbls.study.config import HELD_OUT_SEED
 from uavbls.study.golden import read_golden
 from uavbls.study.jobs import dispatch, write_plan
-from uavbls.study.store import digest, git_commit, read_record, run_key, stale_reason, write_record
+from uavbls.study.store import digest, git_commit, read_record, run_folder_name, run_key, stale_reason, write_record
 
 REPO = Path(__file__).resolve().parents[1]
 OBJECTIVE = "eval/episode_reward"
@@ -53,7 +55,6 @@ TOKEN_UPDATES = ["algo.batch_size=256", "algo.utd_ratio=0.03125"]
 # The converged profile's stop: a plateau of the held-out evaluations, judged every 51 200 frames.
 PLATEAU = ["train.plateau_window=5", "train.plateau_tolerance=10.0"]
 EVAL_EVERY_FRAMES = 51_200
-EVAL_SEED = 20_250_702  # the held-out episodes' seed, as in Fig. 2
 
 
 def area_overrides(side_m: float) -> dict[str, Any]:
@@ -93,7 +94,7 @@ def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[
         "work_dir": str(args.work_dir),
         "threads": 1,
         "commit": git_commit(REPO),
-        "eval": {"episodes": args.episodes, "seed": EVAL_SEED, "checkpoint": "latest"},
+        "eval": {"episodes": args.episodes, "seed": HELD_OUT_SEED, "checkpoint": "latest"},
         "golden": {v: golden[v]["fingerprint"] for v in variants},
         "runs": runs,
     }
@@ -121,7 +122,7 @@ def transfer_evaluation(
             "run": trained["key"],
             "env": env_overrides,
             "episodes": episodes,
-            "seed": EVAL_SEED,
+            "seed": HELD_OUT_SEED,
             "checkpoint": plan["eval"]["checkpoint"],
             "planner": plan.get("planner", False),
         }
@@ -131,7 +132,7 @@ def transfer_evaluation(
     if stale_reason(record, key=key, golden=trained["golden"]) is None:
         assert record is not None
         return record
-    run_dir = Path(plan["work_dir"]) / "runs" / f"{run}-{trained['key']}"
+    run_dir = Path(plan["work_dir"]) / "runs" / run_folder_name(run, trained["key"])
     if not run_dir.is_dir():
         if store_only:
             return None
@@ -142,7 +143,7 @@ def transfer_evaluation(
             run_dir=str(run_dir),
             checkpoint=plan["eval"]["checkpoint"],
             episodes=episodes,
-            seed=EVAL_SEED,
+            seed=HELD_OUT_SEED,
             planner=planner,
         ),
         env_overrides,
@@ -336,7 +337,7 @@ def report(results: dict[str, Any], figure: Path) -> None:
         print(
             f"| {trained} | {n} | {side:.0f} | {interval(mine)} | {mean('trained_at_this_n')} "
             f"| {mean('on_its_training_layout')} | {mean('tour')} | {mean('greedy_full')} | {mean('random')} "
-            f"| {mean('mpc')} |"
+            f"| {mean(PLANNER)} |"
         )
     import matplotlib
 

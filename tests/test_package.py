@@ -86,3 +86,53 @@ def test_the_installed_wheel_trains_and_evaluates_from_another_folder(installed,
     run([str(venv / "bin" / "uavbls-evaluate"), f"run_dir={run_dir}"], elsewhere)
     assert any((run_dir / "evaluation").iterdir())
     assert not any(elsewhere.iterdir())  # nothing written where it was started
+
+
+COMPOSE_EVERY_CONFIG = r"""
+import json
+from pathlib import Path
+
+from uavbls.conf import CONF_DIR
+from uavbls.config.compose import compose_config, compose_train_config
+from uavbls.config.schemas import register_configs
+from uavbls.study.golden import read_golden
+from uavbls.study.plan import compose_fig2
+
+register_configs()
+composed = []
+groups = {
+    group: sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+    for group in ("algo", "regime", "replay", "logger", "model", "env")
+}
+for group, options in groups.items():
+    for option in options:
+        compose_train_config([f"{group}={option}"])
+        composed.append(f"{group}={option}")
+for name in ("evaluate", "study_job", "launch_job"):
+    compose_config(CONF_DIR, name, [])
+    composed.append(name)
+for profile in sorted(p.stem for p in (CONF_DIR / "fig2" / "profile").glob("*.yaml")):
+    compose_fig2([f"profile={profile}"])
+    composed.append(f"fig2 profile={profile}")
+print(json.dumps({"composed": composed, "golden": sorted(read_golden()["learners"]), "conf": str(CONF_DIR)}))
+"""
+
+
+@pytest.mark.slow
+def test_the_installed_wheel_composes_every_shipped_config_from_another_folder(installed, tmp_path):
+    """The package stands alone: every config group option, the evaluate and job configs and
+    every study profile compose from the wheel's own copy, and its golden fingerprints ship with it."""
+    _, python = installed
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    answer = json.loads(run([str(python), "-c", COMPOSE_EVERY_CONFIG], elsewhere).stdout.strip().splitlines()[-1])
+    assert Path(answer["conf"]).is_relative_to(python.parent.parent)  # the wheel's configs, not the clone's
+    expected = {
+        f"{g}={p.stem}"
+        for g in ("algo", "regime", "replay", "logger", "model", "env")
+        for p in (REPO / "conf" / g).glob("*.yaml")
+    }
+    expected |= {f"fig2 profile={p.stem}" for p in (REPO / "conf" / "fig2" / "profile").glob("*.yaml")}
+    assert expected | {"evaluate", "study_job", "launch_job"} == set(answer["composed"])
+    assert answer["golden"] == sorted(json.loads((REPO / "uavbls" / "study" / "golden.json").read_text())["learners"])
+    assert not any(elsewhere.iterdir())

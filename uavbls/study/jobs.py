@@ -39,7 +39,7 @@ from uavbls.config.compose import compose_train_config
 from uavbls.config.schemas import register_configs
 from uavbls.study.golden import platform_info
 from uavbls.study.launch import multirun, output_to
-from uavbls.study.store import eval_curve, read_record, run_key, stale_reason, write_record
+from uavbls.study.store import eval_curve, read_record, run_folder_name, run_key, stale_reason, write_record
 
 log = logging.getLogger("uavbls.study.jobs")
 
@@ -77,9 +77,10 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
         return {"run": name, "action": "reused", "record": str(record_path)}
     log.info("%s: training (%s)", name, reason)
     work = Path(plan["work_dir"])
-    run_dir = work / "runs" / f"{name}-{key}"  # the key in the name: a folder only ever holds its own config
-    train_log = work / "logs" / f"{name}-{key}_train.log"
-    eval_log = work / "logs" / f"{name}-{key}_eval.log"
+    folder = run_folder_name(name, key)
+    run_dir = work / "runs" / folder
+    train_log = work / "logs" / f"{folder}_train.log"
+    eval_log = work / "logs" / f"{folder}_eval.log"
     start = time.perf_counter()
     if not (run_dir / "eval_summary.json").exists():
         train_run(spec["overrides"], run_dir, threads=int(plan["threads"]), log_path=train_log)

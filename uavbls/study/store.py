@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -77,6 +78,22 @@ def digest(value: Any) -> str:
 def run_key(cfg: DictConfig | dict[str, Any]) -> str:
     """The key of a training run: its defining config (seed and budget included), hashed."""
     return digest(defining_config(cfg))
+
+
+# A run trains in ``<work_dir>/runs/<run>-<key>``: the key in the name, so a folder only ever
+# holds its own config, and a changed config trains in a new folder instead of resuming the old.
+RUN_FOLDER = re.compile(r"^(?P<run>(?P<variant>.+)_s(?P<seed>\d+))-(?P<key>[0-9a-f]+)$")
+
+
+def run_folder_name(run: str, key: str) -> str:
+    """The folder name a study's run ``run`` (``<variant>_s<seed>``) of config key ``key`` trains in."""
+    return f"{run}-{key}"
+
+
+def parse_run_folder_name(name: str) -> tuple[str, int, str] | None:
+    """(variant, seed, key) of a study's run folder name, or None for another folder."""
+    match = RUN_FOLDER.match(name)
+    return None if match is None else (match["variant"], int(match["seed"]), match["key"])
 
 
 def git_commit(repo: Path) -> str:

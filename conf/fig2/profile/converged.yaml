@@ -21,7 +21,7 @@ name: paper_fig2-converged-${observation}
 seeds: [0, 1, 2, 3, 4]
 # Frame caps. Off-policy learners: 3000 collected batches of 1024 (24 000 updates); SAC-PP was still
 # rising at 1.6·10⁶ frames in experiments/results/curves_sac_pp_long.json. PPO: 1536 rollouts of
-# 32 768 (6144 updates); it flattened near 2.3·10⁷ frames in curves_ppo_long.json.
+# 32 768 (49 152 updates: 32 per rollout, 8 minibatches × 4 epochs); it flattened near 2.3·10⁷ frames in curves_ppo_long.json.
 total_frames: 3_072_000
 frame_caps:
   ppo: 50_331_648
@@ -38,7 +38,7 @@ train_overrides:
   - train.checkpoint_every_frames=524_288  # resumable: a run killed mid-way continues from here, bit for bit
   - train.plots=false
 # Evaluation cadence in frames: 50 collected batches (400 updates) for the off-policy learners, 8
-# rollouts (32 updates) for PPO.
+# rollouts (256 updates) for PPO.
 algo_overrides:
   sac_pp: [train.eval_every_frames=51_200]
   sac: [train.eval_every_frames=51_200]

@@ -1,0 +1,235 @@
+"""Every measured number in the docs' prose comes from a committed results file: it is written as a
+value span (``uavbls.report.values``) that renders it from its source, or it sits in a generated
+block (re-rendered from the store by tests/test_results_docs.py). A page must equal its own
+rendering, so a number changed by hand, or a result that moved, fails here; and no measured number
+may stand in the prose outside those, bar the documented exceptions below."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+
+import pytest
+from conftest import REPO
+
+from uavbls.report.values import SOURCE_NAME, SPAN, render_values
+
+PAGES = ["README.md", *sorted(str(p.relative_to(REPO)) for p in (REPO / "docs").glob("*.md"))]
+
+# What is not prose: generated blocks (any renderer's), value spans and source names, code fences
+# and code spans, link targets. Each is blanked to spaces, so what is left keeps its lines.
+GENERATED = re.compile(r"<!-- generated.*?<!-- end generated -->", re.S)
+NOT_PROSE = [
+    GENERATED,
+    SPAN,
+    SOURCE_NAME,
+    re.compile(r"```.*?```", re.S),
+    re.compile(r"`[^`\n]*`"),
+    re.compile(r"\]\([^)]*\)"),
+]
+
+# A measured number has a sign, decimals, thousands groups or a percent sign (+246.4, −6.5, 0.60,
+# 1 792 000, 89 %); a bare integer is a count, a seed or a setting (the rule of
+# tests/test_results_docs.py, whose syntax the pages use: U+2212 or - for minus, a space for
+# thousands). A section reference (§3.4) is not one.
+GROUP = "[ \u00a0\u2009\u202f_]"
+NUMBER = re.compile(rf"(?<![\w.§])([+−-]?)(\d{{1,3}}(?:{GROUP}\d{{3}})+|\d+)(\.\d+)?(?!\w|\.\d)(\s?%)?")
+HEADING = re.compile(r"^#{1,6} .*$", re.M)
+
+# Sections whose numbers are not measurements of this project but the paper's or the literature's
+# parameters (the config's defaults), quoted from the source they name, or what the model's formulas
+# give with them: (page, heading) → why.
+NOT_MEASURED: dict[tuple[str, str], str] = {
+    ("docs/model.md", "### `uav` (`UavConfig`, C3–C5 and propulsion)"): (
+        "UavConfig's defaults (uavbls/envs/config.py): Zeng et al.'s Table I rotor constants, as "
+        "shared/reference/parameters.md lists them, and the powers derived from them (P0, Pi, v0, hover, "
+        "minimum and 20 m/s power: tests/test_physics.py)"
+    ),
+    ("docs/model.md", "### `wpt` (`WptConfig`, eqs. 1–2)"): (
+        "WptConfig's defaults (uavbls/envs/config.py; carrier, sensitivity, saturation and the efficiency "
+        "fit of shared/reference/parameters.md) and what eqs. 1–2 give with them: λ, D_max, the received "
+        "power, η and harvest at 50 m (tests/test_physics.py, tests/test_env.py)"
+    ),
+    ("docs/model.md", "### `channel` (`ChannelConfig`, eqs. 3–6 and C6)"): (
+        "ChannelConfig's defaults (uavbls/envs/config.py): Al-Hourani's urban S-curve and the κ, β0, α, σ² "
+        "of shared/reference/parameters.md, and the SNR and rate right below the UAV that eq. 6 gives with them"
+    ),
+    ("docs/model.md", "## 3.2 Why the power control is near bang-bang"): (
+        "computed from the defaults, not measured: the harvest threshold P_min (4π d)²/λ² and one sensor's "
+        "harvest, rate and reward terms at four powers (tests/reference_model.py), and the parameters behind them"
+    ),
+}
+
+# Sections still holding hand-typed numbers that no value span sources yet (issue [LAYERS] item 5,
+# left to do): a debt, not an exception. Each is pinned to the count and a hash of its measured
+# numbers as written (`fingerprint`), so changing, adding or dropping one fails here too; convert
+# the section to value spans (or drop the claims it cannot source) and delete its entry. (The
+# paper's and the config's parameters go in code spans or NOT_MEASURED, not here.)
+NOT_YET_SOURCED: dict[tuple[str, str], tuple[int, str]] = {
+    ("docs/algorithms.md", "## SAC-PP and where its parts live"): (9, "4997646bf383"),
+    ("docs/algorithms.md", "## Training regimes (`regime=parallel | per_frame`)"): (17, "bc7bd45e8230"),
+    ("docs/algorithms.md", "### Why learners stopped below the Tour, and what fixed it"): (43, "788fff6e17c2"),
+    ("docs/algorithms.md", "### The README's main command"): (8, "fa5b4d0050e8"),
+    ("docs/algorithms.md", "### How far is a learner from a planner on the true simulator?"): (188, "b36146c6f403"),
+    ("docs/algorithms.md", "### Why the learners fall short of the planner"): (459, "def53ac81c2e"),
+    ("docs/algorithms.md", "#### On the rich state, one run per learner"): (499, "ffcf523bb2e1"),
+    ("docs/algorithms.md", "### Time to quality and the equal tuning budget"): (59, "d5fa2d9cb446"),
+    ("docs/algorithms.md", "## Hyperparameters and their sources"): (22, "50b884befb2d"),
+    # the transfer tables' bootstrap intervals: experiments.transfer_study.interval computes them from
+    # the JSON's per_episode lists (hierarchical_bootstrap_ci, rng=0; they reproduce), which no span
+    # reduction expresses; every mean around them is a span
+    ("docs/generalisation.md", "### At the plateau (2026-12-21)"): (22, "bb377c31b56b"),
+    ("docs/generalisation.md", "### The earlier 600-s study (2026-12-16, kept as measured)"): (22, "bd1b893375bb"),
+    ("docs/model.md", "## 4. Speed"): (23, "d2c86d796671"),
+    ("docs/performance.md", "## The targets of the performance issue"): (11, "83b3f071c47c"),
+    ("docs/performance.md", "## 1. Training throughput against Stable-Baselines3"): (4, "314078617406"),
+    ("docs/performance.md", "### Results"): (72, "eb106376ce7f"),
+    ("docs/performance.md", "### Reading"): (7, "1b727d1dd89a"),
+    ("docs/performance.md", "## 2. Time to quality"): (62, "7e1018404de0"),
+    ("docs/performance.md", "## 3. Where the update spends its time, and what was done about it"): (51, "ba42f0c848cd"),
+    ("docs/performance.md", "### SAC-PP's update against SAC's (the CONVERGE target: within 1.3×)"): (
+        9,
+        "9024ff668dae",
+    ),
+    ("docs/performance.md", "## 4. Attention: FAVOR+ against exact softmax attention"): (26, "d9aee070f716"),
+    ("docs/performance.md", "## 5. Scaling with the problem"): (72, "d06f48762d08"),
+    ("docs/performance.md", "## 7. The quick profile of the paper reproduction"): (3, "3cb8a77d82d1"),
+    ("docs/performance.md", "## Other benchmarks"): (2, "7666f8e33104"),
+    # the measured sweep's results table: its run folder (multirun/reward_weights/docs_example) was
+    # never committed, so no file holds these; only its figure, docs/figures/sweep_reward_weights_pareto.png
+    ("docs/sweeps.md", "## A measured sweep"): (36, "5449de06578e"),
+}
+
+
+def blank(match: re.Match) -> str:
+    return re.sub(r"[^\n]", " ", match[0])
+
+
+def prose_of(text: str) -> str:
+    for pattern in NOT_PROSE:
+        text = pattern.sub(blank, text)
+    # a heading's own section number (### 3.4 Reward) is not a measurement
+    return re.sub(r"(?m)^(#{1,6} )(\d+(?:\.\d+)*\.?)(?= )", lambda m: m[1] + " " * len(m[2]), text)
+
+
+def measured_numbers(text: str) -> list[tuple[str, str]]:
+    """(section heading, number as written) of every measured number in the prose of ``text``."""
+    prose = prose_of(text)  # blanking keeps every offset: a heading reads as the page writes it
+    headings = [(m.start(), text[m.start() : m.end()]) for m in HEADING.finditer(prose)]
+    found = []
+    for match in NUMBER.finditer(prose):
+        sign, whole, fraction, percent = match.groups()
+        if sign or fraction or re.search(GROUP, whole) or percent:
+            section = next((h for at, h in reversed(headings) if at < match.start()), "")
+            found.append((section, match[0].strip()))
+    return found
+
+
+def fingerprint(numbers: list[str]) -> str:
+    return hashlib.sha256("\n".join(numbers).encode()).hexdigest()[:12]
+
+
+def unsourced(page: str, text: str) -> list[tuple[str, str]]:
+    """The measured numbers of ``text`` outside spans and blocks that no entry above accounts for;
+    a NOT_YET_SOURCED section whose numbers differ from its pin counts whole."""
+    by_section: dict[str, list[str]] = {}
+    for section, number in measured_numbers(text):
+        by_section.setdefault(section, []).append(number)
+    missing = []
+    for section, numbers in by_section.items():
+        if (page, section) in NOT_MEASURED:
+            continue
+        pin = NOT_YET_SOURCED.get((page, section))
+        if pin is not None and pin == (len(numbers), fingerprint(numbers)):
+            continue
+        missing += [(section, n) for n in numbers]
+    return missing
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_every_value_span_renders_what_the_page_shows(page):
+    text = (REPO / page).read_text()
+    assert render_values(text, REPO) == text, (
+        f"{page}: a value span shows another number than its source renders "
+        "(render it with uavbls.report.values.render_values)"
+    )
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_no_measured_number_in_the_prose_is_typed_by_hand(page):
+    text = (REPO / page).read_text()
+    assert not (missing := unsourced(page, text)), (
+        f"{page}: measured numbers in the prose that no value span or generated block renders: {missing}"
+    )
+
+
+def test_the_exceptions_are_all_still_needed():
+    """An entry whose section has no hand-typed number left (or that no longer exists) goes."""
+    sections = {(page, s) for page in PAGES for s, _ in measured_numbers((REPO / page).read_text())}
+    assert set(NOT_MEASURED) <= sections and set(NOT_YET_SOURCED) <= sections
+
+
+# ---------------------------------------------------------------- the checks catch a change
+def spanned_page() -> tuple[str, str]:
+    for page in PAGES:
+        text = (REPO / page).read_text()
+        if SPAN.search(text):
+            return page, text
+    raise AssertionError("no page holds a value span")
+
+
+def test_a_spanned_number_changed_by_hand_fails():
+    _, text = spanned_page()
+    span = SPAN.search(text)
+    digit = re.search(r"\d", span["text"])
+    changed = str((int(digit[0]) + 1) % 10)
+    edited_span = span[0].replace(span["text"], span["text"][: digit.start()] + changed + span["text"][digit.end() :])
+    edited = text[: span.start()] + edited_span + text[span.end() :]
+    assert edited != text and render_values(edited, REPO) == text != edited
+
+
+def test_a_measured_number_typed_into_the_prose_fails():
+    page, text = spanned_page()
+    assert unsourced(page, text) == []
+    paragraph = re.search(r"\n\n([A-Z][^\n`<|#]+)\n", text)
+    for invented in ("+123.4", "−5.5", "42 %", "1 234 567", "0.25"):
+        edited = text[: paragraph.end(1)] + f" It scores {invented}." + text[paragraph.end(1) :]
+        assert [number for _, number in unsourced(page, edited)] == [invented]
+    counted = text[: paragraph.end(1)] + " Seeds 0 to 4, 32 episodes." + text[paragraph.end(1) :]
+    assert unsourced(page, counted) == []  # counts, seeds and settings are not measurements
+
+
+def test_a_span_whose_source_is_missing_names_it(tmp_path):
+    (tmp_path / "r.json").write_text('{"a": {"b.c": [1.5, null, 3.0]}, "n": "x"}')
+    with pytest.raises(ValueError, match=r"nope\.json#a"):
+        render_values("<!-- value nope.json#a {:.1f} -->1.0<!-- /value -->", tmp_path)
+    with pytest.raises(ValueError, match=r"r\.json#a\.z: no key 'z'"):
+        render_values("<!-- value r.json#a.z {:.1f} -->1.0<!-- /value -->", tmp_path)
+    with pytest.raises(ValueError, match="not a number"):
+        render_values("<!-- value r.json#n {:.1f} -->1.0<!-- /value -->", tmp_path)
+
+
+def test_the_span_grammar(tmp_path):
+    (tmp_path / "r.json").write_text(
+        '{"a": {"b.c": [1.5, null, 3.0, 4.0]}, "m": 0.6912, "f": 1792000, "neg": -6.54, "x y": 2}'
+    )
+
+    def render(spec: str) -> str:
+        page = f"<!-- source R = r.json -->\n<!-- value {spec} -->?<!-- /value -->"
+        return SPAN.search(render_values(page, tmp_path))["text"]
+
+    assert render("R#neg {:+.1f}") == "−6.5"
+    assert render("r.json#m *100 {:.0f} %") == "69 %"
+    assert render("R#f {:,.0f} frames") == "1 792 000 frames"
+    assert render(r"R#a.b\.c.0 {:.2f}") == "1.50"
+    assert render(r"R#a.b\.c.-1 {:.0f}") == "4"
+    assert render(r"R#x\ y {:.0f}") == "2"
+    assert render(r"mean:R#a.b\.c {:.3f}") == "2.833"
+    assert render(r"median:R#a.b\.c {:.1f}") == "3.5"  # the null counts as +∞
+    assert render(r"count:R#a.b\.c {:.0f}") == "3"
+    assert render(r"len:R#a.b\.c {:.0f}") == "4"
+    assert render(r"min:R#a.b\.c {:.1f}") == "1.5" and render(r"max:R#a.b\.c {:.1f}") == "4.0"
+    assert render("R#m - #neg {:+.2f}") == "+7.23"
+    assert render("R#m / #f *1e6 {:.3f}") == "0.386"
+    (tmp_path / "s.json").write_text('{"v": [null, null, 5]}')
+    assert render("median:s.json#v {:,.0f}") == "∞"
