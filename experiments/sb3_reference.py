@@ -56,7 +56,7 @@ from uavbls.report.stats import plateau_reached
 from uavbls.study.external import VARIANT, Rules, study_rules
 from uavbls.study.golden import baseline_fingerprint
 from uavbls.study.plan import compose_fig2, store_folder, typed_env
-from uavbls.study.store import code_commit, digest, read_record, stale_reason, write_record
+from uavbls.study.store import code_commit, current_or_make, digest, read_record, stale_reason, write_record
 from uavbls.training.sb3 import N_ENVS, Clock, missing_sb3_message, sb3_eval_policy, sb3_model
 
 log = logging.getLogger("sb3_reference")
@@ -293,13 +293,16 @@ def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | Non
         if rescorable and score(rules, model_path) == record["held_out"]["per_episode"]:
             write_record(path, {**record, "golden": golden})
             log.info("%s_s%d: scored again from %s, the same numbers: kept", VARIANT, seed, model_path)
-            reason = None
-        if reason is None:
-            log.info("%s_s%d: reusing its record %s", VARIANT, seed, path)
-        else:
-            log.info("%s_s%d: training (%s)", VARIANT, seed, reason)
-            record = train_and_score(cfg.name, rules, seed, key, work, golden)
-            write_record(path, record)
+        record, trained = current_or_make(
+            path,
+            key=key,
+            golden=golden,
+            make=lambda rules=rules, seed=seed, key=key: train_and_score(cfg.name, rules, seed, key, work, golden),
+            name=f"{VARIANT}_s{seed}",
+            making="training",
+        )
+        if trained:
+            assert record is not None
             resume_path(work, seed).unlink(missing_ok=True)  # the record stands for the run now
             log.info(
                 "%s_s%d: %s after %d frames, held-out reward %+.1f; record %s",

@@ -43,7 +43,15 @@ from uavbls.policies.registry import PLANNER
 from uavbls.study.config import HELD_OUT_SEED
 from uavbls.study.golden import read_golden
 from uavbls.study.jobs import dispatch, write_plan
-from uavbls.study.store import digest, git_commit, read_record, run_folder_name, run_key, stale_reason, write_record
+from uavbls.study.store import (
+    code_commit,
+    current_or_make,
+    digest,
+    read_record,
+    run_folder_name,
+    run_key,
+    stale_reason,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 OBJECTIVE = "eval/episode_reward"
@@ -93,7 +101,7 @@ def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[
         "store": str(args.store),
         "work_dir": str(args.work_dir),
         "threads": 1,
-        "commit": git_commit(REPO),
+        "commit": code_commit(),
         "eval": {"episodes": args.episodes, "seed": HELD_OUT_SEED, "checkpoint": "latest"},
         "golden": {v: golden[v]["fingerprint"] for v in variants},
         "runs": runs,
@@ -128,41 +136,39 @@ def transfer_evaluation(
         }
     )
     path = store / "evaluations" / f"{run}__{evaluation_slug(env_overrides)}.json"
-    record = read_record(path)
-    if stale_reason(record, key=key, golden=trained["golden"]) is None:
-        assert record is not None
-        return record
     run_dir = Path(plan["work_dir"]) / "runs" / run_folder_name(run, trained["key"])
-    if not run_dir.is_dir():
-        if store_only:
-            return None
-        raise SystemExit(f"{path} is missing and so is the run folder {run_dir} it would be evaluated from")
     planner = bool(plan.get("planner", False))
-    result = evaluate_run(
-        EvaluateConfig(
-            run_dir=str(run_dir),
-            checkpoint=plan["eval"]["checkpoint"],
-            episodes=episodes,
-            seed=HELD_OUT_SEED,
-            planner=planner,
-        ),
-        env_overrides,
+
+    def evaluated() -> dict[str, Any]:
+        result = evaluate_run(
+            EvaluateConfig(
+                run_dir=str(run_dir),
+                checkpoint=plan["eval"]["checkpoint"],
+                episodes=episodes,
+                seed=HELD_OUT_SEED,
+                planner=planner,
+            ),
+            env_overrides,
+        )
+        metrics = result["metrics"]
+        return {
+            "study": plan["study"],
+            "run": run,
+            "commit": plan["commit"],
+            "env_overrides": env_overrides,
+            "checkpoint": plan["eval"]["checkpoint"],
+            "policy": metrics[OBJECTIVE],
+            "fairness": metrics["eval/fairness"],
+            "collected_share": metrics["eval/data_bits"] / max(metrics["eval/generated_bits"], 1.0),
+            "per_episode": result["per_episode"]["episode_reward"],
+            "references": {label: summary[OBJECTIVE] for label, summary in result["reference_policies"].items()},
+        }
+
+    record, _ = current_or_make(
+        path, key=key, golden=trained["golden"], make=evaluated if run_dir.is_dir() else None, name=path.stem
     )
-    record = {
-        "study": plan["study"],
-        "run": run,
-        "key": key,
-        "golden": trained["golden"],
-        "commit": plan["commit"],
-        "env_overrides": env_overrides,
-        "checkpoint": plan["eval"]["checkpoint"],
-        "policy": result["metrics"][OBJECTIVE],
-        "fairness": result["metrics"]["eval/fairness"],
-        "collected_share": result["metrics"]["eval/data_bits"] / max(result["metrics"]["eval/generated_bits"], 1.0),
-        "per_episode": result["per_episode"]["episode_reward"],
-        "references": {label: summary[OBJECTIVE] for label, summary in result["reference_policies"].items()},
-    }
-    write_record(path, record)
+    if record is None and not store_only:
+        raise SystemExit(f"{path} is missing and so is the run folder {run_dir} it would be evaluated from")
     return record
 
 

@@ -39,7 +39,7 @@ from uavbls.config.compose import compose_train_config
 from uavbls.config.schemas import register_configs
 from uavbls.study.golden import platform_info
 from uavbls.study.launch import multirun, output_to
-from uavbls.study.store import eval_curve, read_record, run_folder_name, run_key, stale_reason, write_record
+from uavbls.study.store import current_or_make, eval_curve, run_folder_name, run_key
 
 log = logging.getLogger("uavbls.study.jobs")
 
@@ -71,57 +71,56 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     record_path = Path(plan["store"]) / f"{name}.json"
     key = run_key(compose_train_config(spec["overrides"]))
     golden = plan["golden"].get(spec["variant"])
-    reason = stale_reason(read_record(record_path), key=key, golden=golden)
-    if reason is None:
-        log.info("%s: reusing its record %s", name, record_path)
-        return {"run": name, "action": "reused", "record": str(record_path)}
-    log.info("%s: training (%s)", name, reason)
     work = Path(plan["work_dir"])
     folder = run_folder_name(name, key)
     run_dir = work / "runs" / folder
-    train_log = work / "logs" / f"{folder}_train.log"
-    eval_log = work / "logs" / f"{folder}_eval.log"
-    start = time.perf_counter()
-    if not (run_dir / "eval_summary.json").exists():
-        train_run(spec["overrides"], run_dir, threads=int(plan["threads"]), log_path=train_log)
-    evaluate_held_out(run_dir, plan["eval"], threads=int(plan["threads"]), log_path=eval_log)
-    trained = json.loads((run_dir / "eval_summary.json").read_text())
-    scored = json.loads((run_dir / "evaluation" / "eval_summary.json").read_text())
-    curve = eval_curve(read_metrics(run_dir))
-    record = {
-        "study": plan["study"],
-        "run": name,
-        "variant": spec["variant"],
-        "seed": spec["seed"],
-        "key": key,
-        "golden": golden,
-        "commit": plan.get("commit", "unknown"),
-        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-        "platform": platform_info(),  # information only: the kernels of the process writing it
-        "overrides": spec["overrides"],
-        "config": OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")),
-        "stopped": trained.get("stopped", "total_frames"),
-        "frames": trained["frames"],
-        "updates": trained["updates"],
-        "train_s": curve["train_s"][-1] if curve["train_s"] else None,  # information only
-        "wall_s": time.perf_counter() - start,  # information only
-        "curve": curve,
-        # The reference policies on the curve's own evaluation episodes: the levels that the
-        # frames-to-level measures of convergence speed are read against.
-        "curve_references": {
-            label: {k: v for k, v in summary.items() if not k.endswith("_std")}
-            for label, summary in trained["reference_policies"].items()
-        },
-        "held_out": {
-            "eval_seed": scored["eval_seed"],
-            "episodes": len(scored["per_episode"]["episode_reward"]),
-            "checkpoint": Path(scored["checkpoint"]).stem,
-            "metrics": scored["metrics"],
-            "per_episode": scored["per_episode"],
-            "trajectory": scored["trajectory"],
-        },
-    }
-    write_record(record_path, record)
+
+    def train() -> dict[str, Any]:
+        train_log = work / "logs" / f"{folder}_train.log"
+        eval_log = work / "logs" / f"{folder}_eval.log"
+        start = time.perf_counter()
+        if not (run_dir / "eval_summary.json").exists():
+            train_run(spec["overrides"], run_dir, threads=int(plan["threads"]), log_path=train_log)
+        evaluate_held_out(run_dir, plan["eval"], threads=int(plan["threads"]), log_path=eval_log)
+        trained = json.loads((run_dir / "eval_summary.json").read_text())
+        scored = json.loads((run_dir / "evaluation" / "eval_summary.json").read_text())
+        curve = eval_curve(read_metrics(run_dir))
+        return {
+            "study": plan["study"],
+            "run": name,
+            "variant": spec["variant"],
+            "seed": spec["seed"],
+            "commit": plan.get("commit", "unknown"),
+            "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            "platform": platform_info(),  # information only: the kernels of the process writing it
+            "overrides": spec["overrides"],
+            "config": OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")),
+            "stopped": trained.get("stopped", "total_frames"),
+            "frames": trained["frames"],
+            "updates": trained["updates"],
+            "train_s": curve["train_s"][-1] if curve["train_s"] else None,  # information only
+            "wall_s": time.perf_counter() - start,  # information only
+            "curve": curve,
+            # The reference policies on the curve's own evaluation episodes: the levels that the
+            # frames-to-level measures of convergence speed are read against.
+            "curve_references": {
+                label: {k: v for k, v in summary.items() if not k.endswith("_std")}
+                for label, summary in trained["reference_policies"].items()
+            },
+            "held_out": {
+                "eval_seed": scored["eval_seed"],
+                "episodes": len(scored["per_episode"]["episode_reward"]),
+                "checkpoint": Path(scored["checkpoint"]).stem,
+                "metrics": scored["metrics"],
+                "per_episode": scored["per_episode"],
+                "trajectory": scored["trajectory"],
+            },
+        }
+
+    record, trained = current_or_make(record_path, key=key, golden=golden, make=train, name=name, making="training")
+    if not trained:
+        return {"run": name, "action": "reused", "record": str(record_path)}
+    assert record is not None
     log.info("%s: %s after %d frames; record %s", name, record["stopped"], record["frames"], record_path)
     if not plan.get("keep_replay", False):
         # A finished run is reused through its record, never resumed: keep its policy, not the

@@ -15,7 +15,7 @@ from uavbls.study.config import Fig2Config
 from uavbls.study.external import current
 from uavbls.study.golden import baseline_fingerprint, checkable_baseline_fingerprint
 from uavbls.study.plan import typed_env
-from uavbls.study.store import code_commit, digest, read_record, stale_reason, write_record
+from uavbls.study.store import current_or_make, digest, read_record
 
 log = logging.getLogger("uavbls.study.records")
 
@@ -49,21 +49,19 @@ def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *
                 }
             )
             path = store / f"{name}.json"
-            record = read_record(path)
-            if stale_reason(record, key=key, golden=fingerprint) is not None:
-                if not train:
-                    raise RuntimeError(f"the store has no current record {path}: evaluate it (report_only=false)")
+
+            def evaluated(
+                name: str = name, seed: int | None = seed, baseline_id: str = baseline_id, spec=spec, kwargs=kwargs
+            ):
                 summary, per_episode, trajectory = evaluate(
                     env, make_baseline(spec.name, env, **kwargs), seed=cfg.eval_seed
                 )
-                record = {
+                log.info("evaluated baseline %s: episode reward %.2f", name, summary["eval/episode_reward"])
+                return {
                     "study": cfg.name,
                     "run": name,
                     "variant": baseline_id,
                     "seed": seed,
-                    "key": key,
-                    "golden": fingerprint,
-                    "commit": code_commit(),
                     "held_out": {
                         "eval_seed": cfg.eval_seed,
                         "episodes": cfg.eval_episodes,
@@ -72,9 +70,12 @@ def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *
                         "trajectory": trajectory,
                     },
                 }
-                write_record(path, record)
-                log.info("evaluated baseline %s: episode reward %.2f", name, summary["eval/episode_reward"])
-            assert record is not None
+
+            record, _ = current_or_make(
+                path, key=key, golden=fingerprint, make=evaluated if train else None, name=name, making="evaluating"
+            )
+            if record is None:
+                raise RuntimeError(f"the store has no current record {path}: evaluate it (report_only=false)")
             results[baseline_id].append(record)
     return results
 

@@ -20,14 +20,17 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import re
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+log = logging.getLogger("uavbls.study.store")
 SCHEMA = 1
 # Settings that do not change what a run learns or scores: a record may differ in them.
 NON_DEFINING = (
@@ -146,6 +149,35 @@ def write_record(path: Path, record: dict[str, Any]) -> None:
     partial = path.with_suffix(f".{os.getpid()}.partial")
     partial.write_text(json.dumps({"schema": SCHEMA, **record}, indent=1, sort_keys=False) + "\n")
     partial.replace(path)
+
+
+def current_or_make(
+    path: Path,
+    *,
+    key: str,
+    golden: str | None,
+    make: Callable[[], dict[str, Any]] | None,
+    name: str,
+    making: str = "making it",
+) -> tuple[dict[str, Any] | None, bool]:
+    """The one way every kind of record (a training run, a baseline, a transfer evaluation, an
+    outside reference) is kept: the record at ``path`` while it stands for ``key`` and ``golden``
+    (:func:`stale_reason`); otherwise the record ``make()`` returns, stamped with ``key``, ``golden``
+    and (unless it says its own) the code's commit, and written atomically. Returns (record,
+    whether it was made now); without ``make`` a record that does not stand is (None, False).
+    ``name`` and ``making`` say in the log what was reused or made, and why."""
+    record = read_record(path)
+    reason = stale_reason(record, key=key, golden=golden)
+    if reason is None:
+        log.info("%s: reusing its record %s", name, path)
+        return record, False
+    if make is None:
+        return None, False
+    log.info("%s: %s (%s)", name, making, reason)
+    made = make()
+    record = {**made, "key": key, "golden": golden, "commit": made.get("commit", code_commit())}
+    write_record(path, record)
+    return record, True
 
 
 def read_study(folder: Path) -> dict[str, dict[str, Any]]:
