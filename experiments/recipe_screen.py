@@ -1,0 +1,132 @@
+"""Screen training recipes on tuning episodes that no reported number uses:
+``python -m experiments.recipe_screen [--candidates baseline tau_alpha ...] [--seeds 0 1] [--jobs 2]``.
+
+Each candidate is the README's main command (``python -m uavbls.train``: SAC-PP, the parallel
+regime, the rich state, ``--frames`` frames) with a few overrides, trained on every ``--seeds``
+seed in its own process (``uavbls.study.launch``: joblib lanes, one torch thread each) and scored
+by the run's own final evaluation on ``--episodes`` *tuning* episodes (seed + ``TUNING_OFFSET``),
+next to the Tour and Greedy on the same episodes. The README's 8 held-out episodes (seed
+1 000 003) and the studies' (seed 20 250 702) are never touched, so a recipe picked here is
+reported on episodes it was not picked on. Budgets count frames, so no number depends on the
+machine's load; the seconds are information. Finished runs are kept (``--work-dir``) and skipped
+on a second call. Writes ``--out`` (JSON) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+from typing import Any
+
+from uavbls.study.launch import launch, write_call_plan
+from uavbls.training.benchmarking import machine_info, write_json
+
+REPO = Path(__file__).resolve().parents[1]
+TUNING_OFFSET = 500_000  # eval seeds = seed + this: disjoint from training, README and study seeds
+CANDIDATES: dict[str, list[str]] = {
+    "baseline": [],  # today's defaults
+    # a target network that follows 10× faster and a temperature controller that can keep up
+    "tau_alpha": ["algo.tau=0.05", "algo.lr_alpha=3e-3"],
+    # longer credit assignment: a route to an edge sensor takes tens of slots
+    "horizon": ["algo.gamma=0.995", "algo.n_step=5"],
+    # twice the gradient steps on batches a quarter the size
+    "small_batch": ["algo.batch_size=256", "algo.utd_ratio=0.015625"],
+    "tau_alpha_small_batch": ["algo.tau=0.05", "algo.lr_alpha=3e-3", "algo.batch_size=256", "algo.utd_ratio=0.015625"],
+    "all": [
+        "algo.tau=0.05",
+        "algo.lr_alpha=3e-3",
+        "algo.gamma=0.995",
+        "algo.n_step=5",
+        "algo.batch_size=256",
+        "algo.utd_ratio=0.015625",
+    ],
+}
+
+
+def run_args(overrides: list[str], seed: int, frames: int, episodes: int, run_dir: Path) -> list[str]:
+    return [
+        *overrides,
+        f"seed={seed}",
+        f"train.total_frames={frames}",
+        f"eval.seed_offset={TUNING_OFFSET}",
+        f"eval.episodes={episodes}",
+        "logger=none",
+        "train.plots=false",
+        "train.progress=false",
+        "threads=1",
+        "device=cpu",
+        f"hydra.run.dir={run_dir}",
+    ]
+
+
+def summarise(run_dir: Path) -> dict[str, Any]:
+    summary = json.loads((run_dir / "eval_summary.json").read_text())
+    references = summary["reference_policies"]
+    return {
+        "reward": summary["metrics"]["eval/episode_reward"],
+        "tour": references["tour"]["eval/episode_reward"],
+        "greedy_full": references["greedy_full"]["eval/episode_reward"],
+        "frames": summary["frames"],
+        "updates": summary["updates"],
+        "wall_s": summary["wall_time_s"],  # information only
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--frames", type=int, default=409_600)
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--work-dir", type=Path, default=REPO / "outputs" / "recipe_screen")
+    parser.add_argument("--out", type=Path, default=REPO / "experiments" / "results" / "recipe_screen.json")
+    args = parser.parse_args(argv)
+    jobs = {}
+    for name in args.candidates:
+        for seed in args.seeds:
+            run_dir = args.work_dir / "runs" / f"{name}_s{seed}"
+            if not (run_dir / "eval_summary.json").exists():
+                overrides = run_args(CANDIDATES[name], seed, args.frames, args.episodes, run_dir)
+                jobs[f"{name}_s{seed}"] = {"module": "uavbls.train", "args": overrides}
+    if jobs:
+        plan = write_call_plan(args.work_dir / "plan.json", args.work_dir, jobs)
+        launch(plan, list(jobs), jobs=args.jobs)
+    results: dict[str, Any] = {}
+    for name in args.candidates:
+        runs = {seed: summarise(args.work_dir / "runs" / f"{name}_s{seed}") for seed in args.seeds}
+        rewards = [run["reward"] for run in runs.values()]
+        results[name] = {
+            "overrides": CANDIDATES[name],
+            "runs": runs,
+            "mean_reward": statistics.mean(rewards),
+            "mean_over_tour": statistics.mean(run["reward"] - run["tour"] for run in runs.values()),
+            "seeds_above_tour": sum(run["reward"] > run["tour"] for run in runs.values()),
+        }
+    record = {
+        "about": __doc__.splitlines()[0],
+        "command": "python -m experiments.recipe_screen " + " ".join(argv or []),
+        "frames": args.frames,
+        "episodes": args.episodes,
+        "tuning_offset": TUNING_OFFSET,
+        "machine": machine_info("cpu"),
+        "candidates": results,
+    }
+    if args.out.exists():  # candidates screened by earlier calls stay
+        earlier = json.loads(args.out.read_text())
+        if (earlier.get("frames"), earlier.get("episodes")) == (args.frames, args.episodes):
+            record["candidates"] = {**earlier.get("candidates", {}), **results}
+    write_json(args.out, record)
+    print(f"{'candidate':24s} {'mean':>8s} {'− Tour':>8s} {'above Tour':>11s}  per seed")
+    for name, entry in record["candidates"].items():
+        seeds = ", ".join(f"s{s} {r['reward']:+.1f} (Tour {r['tour']:+.1f})" for s, r in entry["runs"].items())
+        print(
+            f"{name:24s} {entry['mean_reward']:+8.1f} {entry['mean_over_tour']:+8.1f} "
+            f"{entry['seeds_above_tour']:>5d}/{len(entry['runs'])}  {seeds}"
+        )
+
+
+if __name__ == "__main__":
+    main()
