@@ -81,20 +81,6 @@ NOT_YET_SOURCED: dict[tuple[str, str], tuple[int, str]] = {
     ("docs/generalisation.md", "### At the plateau (2026-12-21)"): (22, "bb377c31b56b"),
     ("docs/generalisation.md", "### The earlier 600-s study (2026-12-16, kept as measured)"): (22, "bd1b893375bb"),
     ("docs/model.md", "## 4. Speed"): (23, "d2c86d796671"),
-    ("docs/performance.md", "## The targets of the performance issue"): (11, "83b3f071c47c"),
-    ("docs/performance.md", "## 1. Training throughput against Stable-Baselines3"): (4, "314078617406"),
-    ("docs/performance.md", "### Results"): (72, "eb106376ce7f"),
-    ("docs/performance.md", "### Reading"): (7, "1b727d1dd89a"),
-    ("docs/performance.md", "## 2. Time to quality"): (62, "7e1018404de0"),
-    ("docs/performance.md", "## 3. Where the update spends its time, and what was done about it"): (51, "ba42f0c848cd"),
-    ("docs/performance.md", "### SAC-PP's update against SAC's (the CONVERGE target: within 1.3×)"): (
-        9,
-        "9024ff668dae",
-    ),
-    ("docs/performance.md", "## 4. Attention: FAVOR+ against exact softmax attention"): (26, "d9aee070f716"),
-    ("docs/performance.md", "## 5. Scaling with the problem"): (72, "d06f48762d08"),
-    ("docs/performance.md", "## 7. The quick profile of the paper reproduction"): (3, "3cb8a77d82d1"),
-    ("docs/performance.md", "## Other benchmarks"): (2, "7666f8e33104"),
     # the measured sweep's results table: its run folder (multirun/reward_weights/docs_example) was
     # never committed, so no file holds these; only its figure, docs/figures/sweep_reward_weights_pareto.png
     ("docs/sweeps.md", "## A measured sweep"): (36, "5449de06578e"),
