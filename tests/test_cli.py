@@ -53,6 +53,13 @@ def test_evaluate_reloads_a_run_on_held_out_seeds(tiny_runs, tmp_path, algo):
     with torch.no_grad():  # again, in this process: the same numbers
         again = evaluate_run(EvaluateConfig(run_dir=str(run_dir), episodes=3, seed=5))
     assert again["metrics"] == summary["metrics"]
+    # It prints the training run's comparison table: the policy beside each reference, from the file it wrote.
+    table = result.stdout.split("evaluated on 3 held-out episodes (seed 5):\n", 1)[1]
+    header, reward_row = table.splitlines()[:2]
+    assert header.split()[-3:] == list(summary["reference_policies"])
+    assert f"{summary['metrics']['eval/episode_reward']:.2f}" in reward_row
+    for reference in summary["reference_policies"].values():
+        assert f"{reference['eval/episode_reward']:.2f}" in reward_row
 
 
 def test_bad_config_stops_before_training_with_a_short_message(tmp_path):

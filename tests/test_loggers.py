@@ -166,3 +166,26 @@ def test_logger_csv_through_the_cli_logs_what_metrics_jsonl_holds(tmp_path):
     scalars = csv_scalars(run_dir)
     logged = [(r["step"], r["eval/episode_reward"]) for r in read_metrics(run_dir) if "eval/episode_reward" in r]
     assert logged and scalars["eval/episode_reward"] == [(s, pytest.approx(v)) for s, v in logged]
+
+
+def test_the_training_curve_draws_the_reference_levels_and_short_step_ticks():
+    from uavbls.report.plots import short_count, training_curve_figure
+
+    assert [short_count(v) for v in (512, 50_000, 150_000, 1_500_000, 409_600)] == [
+        "512",
+        "50k",
+        "150k",
+        "1.5M",
+        "410k",
+    ]
+    records = [{"step": s, "eval/episode_reward": r} for s, r in ((51_200, -50.0), (204_800, 120.0), (409_600, 270.0))]
+    figure = training_curve_figure(records, levels={"tour": 259.8, "greedy_full": 209.0})
+    reward = figure.axes[0]
+    labels = [line.get_label() for line in reward.get_lines()]
+    assert labels == ["eval/episode_reward", "Tour +259.8", "Greedy (P_max) +209.0"]
+    assert [line.get_ydata()[0] for line in reward.get_lines()[1:]] == [259.8, 209.0]
+    bottom = figure.axes[2].xaxis.get_major_formatter()
+    assert bottom(200_000, 0) == "200k"  # not "200000" run into its neighbours
+    import matplotlib.pyplot as plt
+
+    plt.close(figure)

@@ -29,7 +29,7 @@ from uavbls.config.schema import Config, EvaluateConfig, to_config
 from uavbls.config.schemas import register_configs
 from uavbls.config.validation import ConfigError, first_line
 from uavbls.models.networks import sensor_count_dependence
-from uavbls.policies.scoring import evaluate, reference_summaries, reward_upper_bound, run_summary
+from uavbls.policies.scoring import evaluate, format_summary, reference_summaries, reward_upper_bound, run_summary
 from uavbls.report.plots import plot_trajectory
 from uavbls.training.builders import load_run_config, make_agent, make_env, resolve_choices, resolve_device
 from uavbls.training.checkpoint import CheckpointError, load_checkpoint, manifest_path
@@ -98,7 +98,7 @@ def evaluate_run(args: EvaluateConfig, env_overrides: dict[str, Any] | None = No
         ) from None
     seed = args.seed if args.seed is not None else config.seed + 2 * config.eval.seed_offset
     evaluation = evaluate(env, agent.eval_policy, seed=seed)
-    summary, _, trajectory = evaluation
+    _, per_episode, trajectory = evaluation
     result = run_summary(
         algo=config.algo.name,
         actor=choices.actor,
@@ -123,16 +123,9 @@ def evaluate_run(args: EvaluateConfig, env_overrides: dict[str, Any] | None = No
     out_dir.mkdir(exist_ok=True)
     (out_dir / "eval_summary.json").write_text(json.dumps(result, indent=1))
     plot_trajectory(trajectory, out_dir / "trajectory.png", title=f"{config.algo.name}: held-out episode (seed {seed})")
-    print(
-        json.dumps(
-            {
-                "checkpoint": str(path),
-                "eval_seed": seed,
-                **{k: v for k, v in summary.items() if not k.endswith("_std")},
-            },
-            indent=1,
-        )
-    )
+    episodes = len(next(iter(per_episode.values())))
+    print(f"{config.algo.name} checkpoint {path}, evaluated on {episodes} held-out episodes (seed {seed}):")
+    print(format_summary(result))
     print(f"Wrote {out_dir / 'eval_summary.json'} and {out_dir / 'trajectory.png'}")
     return result
 

@@ -35,8 +35,25 @@ def _series(records: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.nda
     return np.asarray(steps), np.asarray(values)
 
 
-def plot_training_curve(records: list[dict[str, Any]], path: Path, title: str = "") -> Path:
+# How the reference policies of ``uavbls.policies.scoring.reference_summaries`` are named on a plot.
+LEVEL_LABELS = {"tour": "Tour", "greedy_full": "Greedy (P_max)", "random": "Random", "mpc": "MPC planner"}
+
+
+def short_count(value: float, _position: object = None) -> str:
+    """A step count as a tick label a reader can take in at a glance: 50k, 1.5M."""
+    for scale, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(value) >= scale:
+            return f"{value / scale:.3g}{suffix}"
+    return f"{value:.0f}"
+
+
+def training_curve_figure(records: list[dict[str, Any]], title: str = "", levels: dict[str, float] | None = None):
+    """The run's curves against environment steps, four panels; ``levels``: each reference
+    policy's episode reward on the run's own evaluation episodes (``reference_summaries``), drawn
+    across the reward panel so a reader sees at a glance which of them the run beat."""
     plt = _pyplot()
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for ax, (key, second, label) in zip(axes.flat, CURVE_PANELS):
         for name, style in ((key, "-"), (second, "o-")):
@@ -52,14 +69,34 @@ def plot_training_curve(records: list[dict[str, Any]], path: Path, title: str = 
                     markersize=3,
                     alpha=0.5 if name.startswith("train/") else 1.0,
                 )
+        if key == "train/episode_reward":
+            for i, (policy, reward) in enumerate(sorted((levels or {}).items(), key=lambda item: -item[1])):
+                ax.axhline(
+                    reward,
+                    color="0.35",
+                    linestyle=("--", ":", "-.", (0, (5, 1, 1, 1)))[i % 4],
+                    linewidth=1,
+                    label=f"{LEVEL_LABELS.get(policy, policy)} {reward:+.1f}",
+                )
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         if second is not None:
             ax.legend(fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("environment steps")
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+        ax.xaxis.set_major_formatter(FuncFormatter(short_count))
     fig.suptitle(title)
     fig.tight_layout()
+    return fig
+
+
+def plot_training_curve(
+    records: list[dict[str, Any]], path: Path, title: str = "", levels: dict[str, float] | None = None
+) -> Path:
+    """:func:`training_curve_figure`, saved to ``path``."""
+    plt = _pyplot()
+    fig = training_curve_figure(records, title, levels)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

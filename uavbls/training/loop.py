@@ -479,7 +479,12 @@ class Training:
             plots = run_dir / "plots"
             plots.mkdir(exist_ok=True)
             plot_training_curve(
-                read_metrics(run_dir), plots / "training_curve.png", title=f"{algo_name} (seed {config.seed})"
+                read_metrics(run_dir),
+                plots / "training_curve.png",
+                title=f"{algo_name} (seed {config.seed})",
+                levels={
+                    label: summary["eval/episode_reward"] for label, summary in result["reference_policies"].items()
+                },
             )
             plot_trajectory(trajectory, plots / "trajectory.png", title=f"{algo_name}: eval episode 0")
             self.logger.log_image("eval/trajectory", plots / "trajectory.png", step=agent.frames)
