@@ -50,7 +50,7 @@ def main(cfg: DictConfig) -> None:
     config = OmegaConf.to_object(cfg)
     assert isinstance(config, Fig2Config)
     # What defines the study, for "Regenerate with": not where it writes or how it is dispatched.
-    where = ("out_dir", "store_dir", "report_only", "launcher", "launcher_overrides", "jobs", "docs")
+    where = ("out_dir", "store_dir", "report_only", "allow_dirty", "launcher", "launcher_overrides", "jobs", "docs")
     overrides = " ".join(o for o in HydraConfig.get().overrides.task if o.split("=", 1)[0].lstrip("+~") not in where)
     run_pipeline(config, Path(config.out_dir).resolve(), overrides)
     if config.docs:

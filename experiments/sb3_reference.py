@@ -56,7 +56,15 @@ from uavbls.report.stats import plateau_reached
 from uavbls.study.external import VARIANT, Rules, study_rules
 from uavbls.study.golden import baseline_fingerprint
 from uavbls.study.plan import compose_fig2, store_folder, typed_env
-from uavbls.study.store import code_commit, current_or_make, digest, read_record, stale_reason, write_record
+from uavbls.study.store import (
+    code_commit,
+    current_or_make,
+    digest,
+    read_record,
+    stale_reason,
+    training_commit,
+    write_record,
+)
 from uavbls.training.sb3 import N_ENVS, Clock, missing_sb3_message, sb3_eval_policy, sb3_model
 
 log = logging.getLogger("sb3_reference")
@@ -273,12 +281,15 @@ def score(rules: Rules, model_path: Path) -> dict[str, list[float]]:
     return held_out_evaluation(rules, sb3_eval_policy(PPO.load(model_path, device="cpu")))[1]
 
 
-def run(fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | None) -> list[Path]:
+def run(
+    fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | None, allow_dirty: bool = False
+) -> list[Path]:
     """Train-or-reuse SB3's PPO on each seed of the study named by ``fig2_overrides``; the records' paths.
 
     A record whose key matches but which an env or baseline change retired is scored again from
     its saved model: the same numbers keep it (a refactor), other numbers train it anew."""
     cfg = compose_fig2(fig2_overrides)
+    training_commit(allow_dirty)  # a record names the code that made it: refuse a dirty tree
     store = store_folder(cfg)
     work = work_dir or REPO / "outputs" / "sb3_reference" / cfg.name
     golden = baseline_fingerprint()
@@ -324,6 +335,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("overrides", nargs="*", help="experiments.paper_fig2 overrides naming the study")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default: the study's seeds")
     parser.add_argument("--work-dir", type=Path, default=None, help="where the SB3 models go (not in git)")
+    parser.add_argument("--allow-dirty", action="store_true", help="train from a tree with uncommitted changes")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s] %(message)s", force=True)
     problem = missing_sb3_message()
@@ -332,7 +344,7 @@ def main(argv: list[str] | None = None) -> None:
     from uavbls.training.checkpoint import CheckpointError
 
     try:
-        paths = run(args.overrides, args.seeds, args.work_dir)
+        paths = run(args.overrides, args.seeds, args.work_dir, args.allow_dirty)
     except CheckpointError as error:
         parser.exit(2, f"{error}\n")
     for path in paths:

@@ -44,13 +44,13 @@ from uavbls.study.config import HELD_OUT_SEED
 from uavbls.study.golden import read_golden
 from uavbls.study.jobs import dispatch, write_plan
 from uavbls.study.store import (
-    code_commit,
     current_or_make,
     digest,
     read_record,
     run_folder_name,
     run_key,
     stale_reason,
+    training_commit,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -101,7 +101,7 @@ def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[
         "store": str(args.store),
         "work_dir": str(args.work_dir),
         "threads": 1,
-        "commit": code_commit(),
+        "commit": training_commit(args.allow_dirty or args.store_only or args.quick),
         "eval": {"episodes": args.episodes, "seed": HELD_OUT_SEED, "checkpoint": "latest"},
         "golden": {v: golden[v]["fingerprint"] for v in variants},
         "runs": runs,
@@ -196,6 +196,7 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="a smoke run: tiny scenario and budget, one seed")
     parser.add_argument("--report", action="store_true", help="only print the table and draw the figure of --out")
+    parser.add_argument("--allow-dirty", action="store_true", help="train from a tree with uncommitted changes")
     parser.add_argument(
         "--store-only",
         action="store_true",

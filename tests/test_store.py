@@ -280,3 +280,42 @@ def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_ru
         }
 
     assert numbers(records["stopped"]) == numbers(records["unbroken"])
+
+
+def test_a_run_that_another_process_holds_is_skipped_not_resumed(tmp_path):
+    """Two launches of one study into one work folder: the second skips the run the first is
+    training (its lock is held) instead of resuming a folder that is being written."""
+    from filelock import FileLock
+
+    from uavbls.study.jobs import train_or_reuse
+
+    overrides = ["algo=sac", *TINY, *TINY_ALGO["default"], "regime=per_frame", "threads=1", "device=cpu", "seed=0"]
+    plan = {
+        "study": "lock-test",
+        "store": str(tmp_path / "store"),
+        "work_dir": str(tmp_path / "work"),
+        "threads": 1,
+        "eval": {"episodes": 2, "seed": 5, "checkpoint": "latest"},
+        "golden": {"sac": "fingerprint-of-sac"},
+        "runs": {"sac_s0": {"variant": "sac", "seed": 0, "overrides": overrides}},
+    }
+    folder = f"sac_s0-{run_key(compose_train_config(overrides))}"
+    (tmp_path / "work" / "runs").mkdir(parents=True)
+    with FileLock(tmp_path / "work" / "runs" / f"{folder}.lock"):  # the first launch, training it
+        assert train_or_reuse(plan, "sac_s0")["action"] == "held"
+    assert not (tmp_path / "work" / "runs" / folder).exists() and not (tmp_path / "store").exists()
+
+
+def test_a_study_refuses_to_train_from_a_dirty_tree_unless_told(monkeypatch, tmp_path):
+    from uavbls.study import plan, store
+
+    monkeypatch.setattr(store, "code_commit", lambda: "0123abc+dirty")
+    with pytest.raises(store.DirtyTree, match="allow_dirty=true"):
+        store.training_commit(allow_dirty=False)
+    assert store.training_commit(allow_dirty=True) == "0123abc+dirty"
+    cfg = plan.compose_fig2(["profile=quick"])
+    runs = plan.plan_runs(cfg)[:1]
+    with pytest.raises(store.DirtyTree):
+        plan.study_plan(cfg, runs, tmp_path, tmp_path)
+    allowed = plan.compose_fig2(["profile=quick", "allow_dirty=true"])
+    assert plan.study_plan(allowed, runs, tmp_path, tmp_path)["commit"] == "0123abc+dirty"

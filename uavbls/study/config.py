@@ -55,6 +55,9 @@ class Fig2Config:
     store_dir: str = MISSING  # the results store's folder of this study (committed; conf/fig2 sets it)
     command: str = MISSING  # the command that runs the study, as its tables and the docs' blocks quote it
     report_only: bool = False  # true: regenerate the outputs from the store alone, training nothing
+    # A study trains only from a clean commit, so that every record names the code that made it;
+    # true: train from a tree with uncommitted changes anyway (its records' commit says +dirty).
+    allow_dirty: bool = False
     docs: str | None = None  # a Markdown file whose generated blocks are re-rendered afterwards (docs/results.md)
     variants: dict[str, VariantConfig] = field(default_factory=dict)  # every known learning policy
     algorithms: list[str] = field(default_factory=list)  # the variants trained, in figure order

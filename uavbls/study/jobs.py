@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+from filelock import FileLock, Timeout
 from omegaconf import DictConfig, OmegaConf
 
 from uavbls.config.compose import compose_train_config
@@ -117,7 +118,20 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
             },
         }
 
-    record, trained = current_or_make(record_path, key=key, golden=golden, make=train, name=name, making="training")
+    # One process trains a run at a time: a second launch of the same study (on this machine, or
+    # another sharing the work folder through a file system with POSIX locks) skips the runs
+    # another process holds, instead of resuming a folder that is being written.
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(run_dir.parent / f"{folder}.lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        log.warning("%s: another process is training it (%s is held); skipped", name, lock.lock_file)
+        return {"run": name, "action": "held", "record": str(record_path)}
+    try:
+        record, trained = current_or_make(record_path, key=key, golden=golden, make=train, name=name, making="training")
+    finally:
+        lock.release()
     if not trained:
         return {"run": name, "action": "reused", "record": str(record_path)}
     assert record is not None

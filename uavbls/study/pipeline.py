@@ -18,6 +18,7 @@ from uavbls.study.config import Fig2Config
 from uavbls.study.jobs import dispatch, write_plan
 from uavbls.study.plan import Run, current_records, plan_runs, store_folder, study_env, study_plan
 from uavbls.study.records import baseline_records
+from uavbls.study.store import training_commit
 
 log = logging.getLogger("uavbls.study.pipeline")
 
@@ -42,6 +43,8 @@ def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, An
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     store = store_folder(cfg)
+    if not cfg.report_only:
+        training_commit(cfg.allow_dirty)  # refuse a dirty tree before anything is evaluated or trained
     runs = plan_runs(cfg)
     log.info("%d runs (%s × seeds %s) into the store %s", len(runs), ", ".join(cfg.algorithms), list(cfg.seeds), store)
     # The baselines first: they are quick and deterministic, and a partial study reports against them.
@@ -50,7 +53,10 @@ def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, An
         train_all(cfg, runs, out_dir, store)
     records, pending = current_records(runs, store)
     if pending and not cfg.report_only:
-        raise RuntimeError(f"runs without a current record after training: {pending}")
+        raise RuntimeError(
+            f"runs without a current record after training: {pending} (a run another process was training is "
+            f"skipped, not resumed: see {out_dir / 'logs' / 'dispatch.log'})"
+        )
     for name, reason in pending.items():
         log.warning("%s is not in the report: %s", name, reason)
     if not records:

@@ -15,7 +15,7 @@ from uavbls.config.schemas import register_configs
 from uavbls.envs.config import EnvConfig
 from uavbls.study.config import Fig2Config
 from uavbls.study.golden import GOLDEN_FILE, read_golden
-from uavbls.study.store import code_commit, read_study, run_key, stale_reason
+from uavbls.study.store import read_study, run_key, stale_reason, training_commit
 
 
 @dataclass
@@ -78,7 +78,7 @@ def study_plan(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> 
         "store": str(store),
         "work_dir": str(out_dir),
         "threads": cfg.threads,
-        "commit": code_commit(),
+        "commit": training_commit(cfg.allow_dirty),
         "eval": {"episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "checkpoint": cfg.checkpoint},
         "golden": {run.variant: golden[run.variant]["fingerprint"] for run in runs},
         "runs": {run.name: {"variant": run.variant, "seed": run.seed, "overrides": run.overrides} for run in runs},

@@ -119,6 +119,22 @@ def code_commit() -> str:
     return git_commit(Path(__file__).resolve().parent)
 
 
+class DirtyTree(RuntimeError):
+    """A study was asked to train from a tree with uncommitted changes."""
+
+
+def training_commit(allow_dirty: bool) -> str:
+    """The commit a study's new records will name; refuses a tree with uncommitted changes to
+    tracked files unless ``allow_dirty`` (its records then say ``+dirty``)."""
+    commit = code_commit()
+    if commit.endswith("+dirty") and not allow_dirty:
+        raise DirtyTree(
+            f"the tree has uncommitted changes ({commit}): a study trains only from a clean commit, so that "
+            "every record names the code that made it; commit first, or pass allow_dirty=true"
+        )
+    return commit
+
+
 def read_record(path: Path) -> dict[str, Any] | None:
     """The record at ``path``, or None if there is none; a damaged one is an error naming the file."""
     if not path.is_file():

@@ -4,6 +4,7 @@
 # (the TINY settings of tests/conftest.py). Its numbers mean nothing.
 name: paper_fig2-tiny
 store_dir: ${out_dir}/store
+allow_dirty: true  # a smoke test runs from whatever tree it tests
 algorithms: [sac_pp, sac]
 seeds: [0, 1]
 total_frames: 256
