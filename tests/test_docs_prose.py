@@ -58,6 +58,15 @@ NOT_MEASURED: dict[tuple[str, str], str] = {
         "computed from the defaults, not measured: the harvest threshold P_min (4π d)²/λ² and one sensor's "
         "harvest, rate and reward terms at four powers (tests/reference_model.py), and the parameters behind them"
     ),
+    ("docs/algorithms.md", "## Training regimes (`regime=parallel | per_frame`)"): (
+        "the massively parallel literature's settings (FastTD3, FastSAC, PQL, Isaac-Gym PPO: envs, batch, τ, γ, "
+        "α₀, noise ranges, FastSAC's arXiv number), quoted from the sources the table names; the section's own "
+        "measurements are value spans and its config values code spans"
+    ),
+    ("docs/algorithms.md", "## Hyperparameters and their sources"): (
+        "the MuJoCo settings' warm-up (10⁴ to 2.5 × 10⁴ frames), quoted from the sources the table names; the "
+        "schema defaults are code spans (uavbls/algos/*.py) and the update timings value spans"
+    ),
 }
 
 # Sections still holding hand-typed numbers that no value span sources yet (issue [LAYERS] item 5,
@@ -66,15 +75,6 @@ NOT_MEASURED: dict[tuple[str, str], str] = {
 # the section to value spans (or drop the claims it cannot source) and delete its entry. (The
 # paper's and the config's parameters go in code spans or NOT_MEASURED, not here.)
 NOT_YET_SOURCED: dict[tuple[str, str], tuple[int, str]] = {
-    ("docs/algorithms.md", "## SAC-PP and where its parts live"): (9, "4997646bf383"),
-    ("docs/algorithms.md", "## Training regimes (`regime=parallel | per_frame`)"): (17, "bc7bd45e8230"),
-    ("docs/algorithms.md", "### Why learners stopped below the Tour, and what fixed it"): (43, "788fff6e17c2"),
-    ("docs/algorithms.md", "### The README's main command"): (8, "fa5b4d0050e8"),
-    ("docs/algorithms.md", "### How far is a learner from a planner on the true simulator?"): (188, "b36146c6f403"),
-    ("docs/algorithms.md", "### Why the learners fall short of the planner"): (459, "def53ac81c2e"),
-    ("docs/algorithms.md", "#### On the rich state, one run per learner"): (499, "ffcf523bb2e1"),
-    ("docs/algorithms.md", "### Time to quality and the equal tuning budget"): (59, "d5fa2d9cb446"),
-    ("docs/algorithms.md", "## Hyperparameters and their sources"): (22, "50b884befb2d"),
     # the transfer tables' bootstrap intervals: experiments.transfer_study.interval computes them from
     # the JSON's per_episode lists (hierarchical_bootstrap_ci, rng=0; they reproduce), which no span
     # reduction expresses; every mean around them is a span

@@ -136,3 +136,15 @@ def test_the_installed_wheel_composes_every_shipped_config_from_another_folder(i
     assert expected | {"evaluate", "study_job", "launch_job"} == set(answer["composed"])
     assert answer["golden"] == sorted(json.loads((REPO / "uavbls" / "study" / "golden.json").read_text())["learners"])
     assert not any(elsewhere.iterdir())
+
+
+def test_the_package_names_nothing_of_the_clone():
+    """The package stands alone: no module of uavbls imports the clone's scripts or reads a path
+    of them; a study's paths are config values (conf/fig2) and the golden file ships beside its code."""
+    naming = [
+        f"{path.relative_to(REPO)}:{number}"
+        for path in (REPO / "uavbls").rglob("*.py")
+        for number, line in enumerate(path.read_text().splitlines(), 1)
+        if "experiments" in line
+    ]
+    assert naming == []

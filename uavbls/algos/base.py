@@ -111,7 +111,7 @@ class OffPolicyConfig(AlgoConfig):
 
 def adam(params, lr: float) -> torch.optim.Optimizer:
     """Adam with PyTorch's fused kernel: one call updates every parameter (measured 5–12% faster
-    SAC updates on CPU than the per-tensor loop, experiments/profile_update.py)."""
+    SAC updates on CPU than the per-tensor loop, the profile_update benchmark)."""
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 

@@ -50,7 +50,7 @@ class QuantileHuberLoss(torch.autograd.Function):
     computed in the same pass over batch chunks. TorchRL's ``TQCLoss`` builds the full
     critics × batch × quantiles × atoms tensor a dozen times over (14.7 M elements at batch 1024)
     and lets autograd keep them all; this is the same arithmetic, 6.9× faster for the critic loss and
-    5.4× for the whole update at batch 1024 on one CPU thread (experiments/bench_tqc_loss.py), and
+    5.4× for the whole update at batch 1024 on one CPU thread (the bench_tqc_loss benchmark), and
     equal to it to float rounding (tests/test_algorithms.py). On a GPU, where memory traffic is
     cheap and every kernel launch costs, it runs as one chunk."""
 

@@ -13,10 +13,12 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.singleton import Singleton
 from omegaconf import DictConfig, OmegaConf
 
 from uavbls.conf import CONF_DIR
+from uavbls.config.schemas import register_configs
 
 
 def compose_config(config_dir: Path, name: str, overrides: list[str]) -> DictConfig:
@@ -40,8 +42,6 @@ PER_RUN_KEYS = ("seed", "run_name")
 
 def compose_train_config(overrides: list[str]) -> DictConfig:
     """The config ``python -m uavbls.train <overrides>`` would run, composed from ``conf/``."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     per_run = [o for o in overrides if o.split("=", 1)[0] in PER_RUN_KEYS]
     cfg = copy.deepcopy(_composed_train_config(tuple(o for o in overrides if o not in per_run)))
     for override in OverridesParser.create().parse_overrides(per_run):
@@ -52,7 +52,6 @@ def compose_train_config(overrides: list[str]) -> DictConfig:
 @functools.lru_cache(maxsize=64)
 def _composed_train_config(overrides: tuple[str, ...]) -> DictConfig:
     """``conf/config.yaml`` composed with ``overrides``, once per process (callers get copies)."""
-    from uavbls.config.schemas import register_configs
 
     register_configs()
     return compose_config(CONF_DIR, "config", list(overrides))

@@ -270,7 +270,7 @@ class CompileConfig:
     # Inductor's CPU vector width in bits (its cpp.simdlen): 512 = AVX-512, 256 = AVX2, 1 = scalar
     # kernels, null = inductor's choice. 1 because on the project's Xeon every vectorised variant
     # made the compiled SAC loss no faster than eager, while scalar kernels made it ≈ 1.3× faster
-    # (experiments/profile_update.py, docs/performance.md). No effect on CUDA.
+    # (the profile_update benchmark, docs/performance.md). No effect on CUDA.
     cpu_simdlen: int | None = 1
 
     def __post_init__(self) -> None:

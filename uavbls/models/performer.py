@@ -17,7 +17,7 @@ k * d^-1/4 to the features (done inside :func:`favor_attention`).
 With few tokens (the RL actor's K = 4 observations, or its N + 1 sensor tokens) the attention runs
 on hand-written forward and backward kernels (:func:`_fast_path`): the same function and gradient
 as the autograd reference, :func:`_favor_attention_reference`; the actor's attention layer takes
-60-75% of the reference's time on CPU (experiments/bench_performer_update.py).
+60-75% of the reference's time on CPU (the bench_performer_update benchmark).
 """
 
 from __future__ import annotations

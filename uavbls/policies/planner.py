@@ -43,8 +43,8 @@ class PlanMethod(Choice):
 
 @dataclass(frozen=True)
 class MpcConfig:
-    """The planner's settings. The defaults are the best of ``python -m experiments.tune_mpc``'s
-    sweep on its tuning episodes (experiments/results/tune_mpc.json, docs/algorithms.md)."""
+    """The planner's settings. The defaults are the best of the planner's tuning sweep on its
+    tuning episodes (tune_mpc.json among the repository's results, docs/algorithms.md)."""
 
     horizon: int = 20  # slots each candidate sequence looks ahead
     samples: int = 64  # candidate sequences per episode and iteration

@@ -15,7 +15,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from uavbls.envs import unwrap
+from uavbls.envs import physics, unwrap
+from uavbls.policies.registry import make_baseline
 
 # Per-episode metric → how it is reduced over the slots of an episode.
 EPISODE_METRICS = {
@@ -96,7 +97,6 @@ def reference_summaries(env: EnvBase, *, seed: int, planner: bool = False) -> di
     """Each reference policy's evaluation summary on the episodes of ``seed`` (on resampled
     layouts too: the Tour plans each episode's own map); ``planner`` adds the model-predictive
     planner (``uavbls.policies.planner`` at its defaults), which costs far more than the others."""
-    from uavbls.policies.registry import make_baseline
 
     policies = [*REFERENCE_POLICIES, *([("mpc", "mpc", {})] if planner else [])]
     return {label: evaluate(env, make_baseline(name, env, **kwargs), seed=seed)[0] for label, name, kwargs in policies}
@@ -107,7 +107,6 @@ def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:
     every generated bit collected, fairness 1 in every slot, propulsion at the speed of least
     power within the move limits and the least transmit power P_min^U, no penalty [dimensionless].
     ``generated_bits``: the episodes' generated data (episodes,) [bit]."""
-    from uavbls.envs import physics
 
     uav, rw, slots = config.uav, config.reward, config.horizon_slots
     top_speed = (uav.max_move_x_m**2 + uav.max_move_y_m**2) ** 0.5 / config.slot_s

@@ -23,7 +23,7 @@ def plot_figures(
 ) -> list[Path]:
     """Fig. 2 and its panels, the aggregates and the plateaus; ``pending``: the study's runs not in
     the store yet, which a figure drawn part-way says in its title."""
-    import matplotlib
+    import matplotlib  # on first use, as uavbls.report.plots: a report without figures never pays its import
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -227,7 +227,7 @@ def training_table(policies: list[Policy], cfg: Fig2Config) -> list[str]:
 
 def planner_table(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
     """Each learning policy's held-out scores as shares of the MPC planner's on the same episodes,
-    and its decision time against the planner's where ``experiments.bench_decision`` timed them."""
+    and its decision time against the planner's where the decision benchmark timed them (``Fig2Config.decision_bench``)."""
     stats, policies = result["stats"], result["policies"]
     if PLANNER not in stats["means"]:
         return ["The study's baselines have no planner.", ""]

@@ -44,7 +44,7 @@ class ExternalConfig:
 
 @dataclass
 class Fig2Config:
-    """Arguments of ``python -m experiments.paper_fig2``; profiles in ``conf/fig2/profile/`` set the
+    """Arguments of a study's command (``command``); profiles in ``conf/fig2/profile/`` set the
     budget. Registered as ``fig2_schema`` by ``uavbls.config.schemas``. Relative paths are read
     from the folder the study is started in (the clone's root for the committed studies)."""
 
@@ -100,7 +100,7 @@ class Fig2Config:
     confidence: float = 0.95
     n_boot: int = 2000  # bootstrap replicates
     stats_seed: int = 0
-    # Where ``python -m experiments.bench_decision`` keeps the planner's and the learners' decision
+    # Where the decision benchmark keeps the planner's and the learners' decision
     # times, which the planner tables quote (a missing file: not measured).
     decision_bench: str = MISSING
 

@@ -1,6 +1,6 @@
 """Outside learners: Stable-Baselines3's PPO at its defaults, held to the rules of a study's own
 PPO run (env, evaluation episodes and cadence, plateau rule, frame cap) and shown beside the
-study's learners where the store holds its records (``python -m experiments.sb3_reference``
+study's learners where the store holds its records (the repository's sb3_reference script
 trains it). This module says which rules those are and whether a record still stands for them;
 it needs no Stable-Baselines3.
 """

@@ -1,6 +1,6 @@
 """Study runs dispatched by Hydra's launchers, each trained once and kept in the results store.
 
-A study (``experiments.paper_fig2``, ``experiments.transfer_study``) writes a *plan*: a JSON file
+A study (Fig. 2's, the transfer study) writes a *plan*: a JSON file
 naming every run with its ``uavbls.train`` overrides, the held-out episodes it is scored on, the
 store folder and the committed golden fingerprints. It then launches
 
@@ -33,14 +33,22 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+import torch
 from filelock import FileLock, Timeout
 from omegaconf import DictConfig, OmegaConf
 
 from uavbls.config.compose import compose_train_config
+from uavbls.config.schema import EvaluateConfig
 from uavbls.config.schemas import register_configs
+from uavbls.config.validation import ConfigError
+from uavbls.evaluate import evaluate_run
 from uavbls.study.golden import platform_info
 from uavbls.study.launch import multirun, output_to
 from uavbls.study.store import current_or_make, eval_curve, run_folder_name, run_key
+from uavbls.training.builders import load_run_config
+from uavbls.training.checkpoint import CheckpointError, drop_replay, has_checkpoint
+from uavbls.training.loggers import read_metrics
+from uavbls.training.loop import Interrupted, NonFiniteError, error_message, run
 
 log = logging.getLogger("uavbls.study.jobs")
 
@@ -63,8 +71,6 @@ def write_plan(path: Path, plan: dict[str, Any]) -> Path:
 # ---------------------------------------------------------------------------- one job
 def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     """Make sure the store holds a current record of run ``name``; returns what was done."""
-    from uavbls.training.checkpoint import drop_replay
-    from uavbls.training.loggers import read_metrics
 
     if name not in plan["runs"]:
         raise ValueError(f"run={name!r} is not in the plan (it has {sorted(plan['runs'])})")
@@ -151,7 +157,6 @@ def fresh_job_state(threads: int) -> Iterator[None]:
     previous run's memory returned (its replay buffer sits in a reference cycle; a lane's next
     run checks free memory before it builds its own) and torch.compile's caches cleared (its
     recompile limit counts per process, and past it code silently runs eager)."""
-    import torch
 
     def release() -> None:
         gc.collect()
@@ -172,10 +177,6 @@ def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Pa
     no second interpreter's imports), or its ``resume=<run_dir>`` when the folder holds a checkpoint;
     the output goes to ``log_path``. An expected failure raises one line naming the run and log; a
     stop signal, once the run's checkpoint is saved, exits the job with 128 + its number."""
-    from uavbls.config.validation import ConfigError
-    from uavbls.training.builders import load_run_config
-    from uavbls.training.checkpoint import CheckpointError, has_checkpoint
-    from uavbls.training.loop import Interrupted, NonFiniteError, error_message, run
 
     resume = has_checkpoint(run_dir / "checkpoints")  # resumed runs continue bit for bit (docs/reliability.md)
     command = f"resume={run_dir}" if resume else " ".join([*overrides, f"hydra.run.dir={run_dir}"])
@@ -203,13 +204,6 @@ def train_run(overrides: list[str], run_dir: Path, *, threads: int, log_path: Pa
 def evaluate_held_out(run_dir: Path, held_out: dict[str, Any], *, threads: int, log_path: Path) -> None:
     """``python -m uavbls.evaluate`` of the run on the plan's held-out episodes, in this process;
     writes ``<run_dir>/evaluation/eval_summary.json``, its output to ``log_path``."""
-    import torch
-
-    from uavbls.config.schema import EvaluateConfig
-    from uavbls.config.validation import ConfigError
-    from uavbls.evaluate import evaluate_run
-    from uavbls.training.checkpoint import CheckpointError
-
     args = EvaluateConfig(
         run_dir=str(run_dir),
         episodes=int(held_out["episodes"]),

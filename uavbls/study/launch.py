@@ -8,7 +8,7 @@ so that ``joblib`` spreads them over local lanes, ``submitit_local`` over a loca
 ``slurm_cluster`` (``conf/hydra/launcher/slurm_cluster.yaml``, submitit's SLURM launcher with this
 project's settings; ``submitit_slurm`` is the plugin's own) over a SLURM cluster. Two apps use
 it: ``uavbls.study.jobs`` (a study's runs, trained or reused through the results store) and this
-module's own, for jobs that are plain module calls (``experiments.bench_quality``'s wall-clock
+module's own, for jobs that are plain module calls (the time-to-quality benchmark's wall-clock
 trials): each job of its plan is ``{"module": ..., "args": [...]}`` and runs as a fresh
 ``python -m <module> <args>`` process, its output in ``<work_dir>/logs/<name>.log``.
 """

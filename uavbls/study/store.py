@@ -1,7 +1,7 @@
 """The results store: one small, self-describing JSON record per finished study run.
 
-A study (``experiments.paper_fig2``, ``experiments.transfer_study``) keeps its records in
-``<store>/<study>/<run>.json`` (by default under ``experiments/results/store/``, committed as runs
+A study (Fig. 2's, the transfer study) keeps its records in
+``<store>/<study>/<run>.json`` (``store_dir`` of the study's config, committed as runs
 finish) and regenerates its report, tables and figures from them alone. A record holds what the
 run was (its resolved config, commit, seed), how it ended (stop reason, frames, updates), its
 evaluation curve against frames and against seconds of training, and its scores on the study's

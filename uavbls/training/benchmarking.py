@@ -1,4 +1,4 @@
-"""The package's benchmark API: what the scripts in ``experiments/`` share, so that they import
+"""The package's benchmark API: what the repository's benchmark scripts share, so that they import
 the package and never each other. The one timing loop (``interleaved_ms``), the machine record,
 the env-throughput row (``bench_batched``), an agent with a filled buffer, and a training trial
 with its evaluation curve (``run_trial``, ``Curve``: a ``TrainingHook``). A user's own benchmark
@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import tensordict
 import torch
@@ -24,10 +24,10 @@ import torchrl
 
 from uavbls.config.compose import compose_train_config
 from uavbls.config.schema import Config, to_config
+from uavbls.envs import EnvConfig, UavBlsEnv
+from uavbls.training.builders import make_agent, make_env, resolve_choices, seed_everything
 from uavbls.training.hooks import TrainingHook
-
-if TYPE_CHECKING:
-    from uavbls.training.loop import Training
+from uavbls.training.loop import Training
 
 # Under the overrides of every benchmark's config (``uavbls.config.compose.compose_train_config``): the
 # logger off, on the CPU unless the overrides say otherwise, and in the per-frame regime, which
@@ -88,7 +88,6 @@ def agent_with_filled_buffer(
     """(config, env, agent) of ``overrides``, seeded, with a random rollout of ``n_envs`` envs
     stored in the agent's buffer: by default enough distinct transitions for two batches. The
     set-up every update benchmark starts from."""
-    from uavbls.training.builders import make_agent, make_env, resolve_choices, seed_everything
 
     device = torch.device(device)
     config = to_config(
@@ -147,7 +146,6 @@ def bench_batched(batch: int, settings: argparse.Namespace) -> dict[str, float]:
     ``env._step``, both with one fixed random action tensordict, in ``settings.repeats`` rounds of
     ``settings.steps`` steps after ``settings.warmup`` (the two taking turns); the best round and
     the median. Episodes are not reset (a step past the horizon costs the same)."""
-    from uavbls.envs import EnvConfig, UavBlsEnv
 
     env = UavBlsEnv(EnvConfig(), batch_size=batch, device=settings.device, seed=0)
     td = env.reset()
@@ -204,7 +202,6 @@ def run_trial(name: str, overrides: list[str], seed: int, budget_s: float) -> di
     return its record: the learning curve, the final evaluation, the references (Tour, Greedy at
     full power, random) of the run's own report on its held-out episodes, and the first time the
     curve reached Greedy and the Tour."""
-    from uavbls.training.loop import Training
 
     cfg = compose_train_config([*TRIAL_DEFAULTS, *overrides, f"seed={seed}", f"train.max_wall_s={budget_s}"])
     curve = Curve()

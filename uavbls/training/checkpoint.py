@@ -24,7 +24,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+from tensordict import TensorDict
 
 from uavbls.config.validation import first_line
 
@@ -219,8 +221,6 @@ def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dic
 def global_rng_state() -> dict[str, Any]:
     """The process-wide random streams (torch, NumPy's legacy global, CUDA where present), as
     tensors and numbers (safe to load with weights_only)."""
-    import numpy as np
-
     _, keys, pos, has_gauss, cached = np.random.get_state(legacy=True)
     state: dict[str, Any] = {
         "torch": torch.get_rng_state(),
@@ -235,8 +235,6 @@ def global_rng_state() -> dict[str, Any]:
 
 
 def restore_global_rng_state(state: dict[str, Any]) -> None:
-    import numpy as np
-
     torch.set_rng_state(state["torch"])
     keys = state["numpy_keys"].numpy().astype(np.uint32)
     np.random.set_state(("MT19937", keys, state["numpy_pos"], state["numpy_has_gauss"], state["numpy_cached_gaussian"]))
@@ -275,8 +273,6 @@ def load_replay(buffer: Any, directory: Path, *, stored: int) -> None:
     tensor file, JSON and raw memmaps: TorchRL's whole-buffer ``loads`` and TensorDict's
     ``load_memmap`` may unpickle files, which a shared checkpoint must never be trusted with.
     ``stored`` is the agent's count of transitions written, which the buffer's write count must equal."""
-    from tensordict import TensorDict
-
     if len(buffer):
         raise ValueError("load_replay restores into an empty buffer")
     directory = Path(directory)

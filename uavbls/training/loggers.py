@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from torchrl.record.loggers import get_logger
+
 from uavbls.config.schema import LoggerConfig
 
 if TYPE_CHECKING:
@@ -60,8 +62,6 @@ class RunLogger:
             )
 
     def _open(self, cfg: LoggerConfig, *, config: dict[str, Any], group: str, name: str) -> Logger:
-        from torchrl.record.loggers import get_logger
-
         if self._kind == "wandb":
             os.environ.setdefault("WANDB_SILENT", "true")
             # WandbLogger passes what it does not take itself on to wandb.init (resume="allow" is its default).
@@ -118,7 +118,7 @@ class RunLogger:
         if self._kind == "tensorboard":
 
             def add_image(backend: Logger) -> None:
-                import matplotlib.image
+                import matplotlib.image  # only where an image is logged (seconds of import)
 
                 pixels = matplotlib.image.imread(path)[..., :3]  # RGBA PNG in [0, 1] → RGB
                 backend.experiment.add_image(key, pixels, global_step=step, dataformats="HWC")
@@ -127,7 +127,7 @@ class RunLogger:
         elif self._kind == "wandb":
 
             def upload(backend: Logger) -> None:
-                import wandb
+                import wandb  # only where an image is uploaded (seconds of import)
 
                 backend.log_metrics({key: wandb.Image(str(path))}, step=step, override_global_step=True)
 

@@ -1,5 +1,5 @@
 """Stable-Baselines3 on this simulator, for the references and benchmarks that set it beside our
-learners (``python -m experiments.sb3_reference``, ``experiments.bench_quality``). SB3 is an
+learners (the SB3 reference of the studies, the time-to-quality benchmark). SB3 is an
 optional dependency (``pip install -e ".[bench]"``): it is imported inside the functions that
 need it, so this module imports without it.
 """
@@ -10,6 +10,8 @@ import time
 from typing import Any
 
 import torch
+
+from uavbls.envs.gym import ENV_ID
 
 N_ENVS = 8  # SB3's PPO examples (and bench_quality): 8 environments, each 2048 steps a rollout
 ROLLOUT_FRAMES = N_ENVS * 2048  # frames of one SB3 PPO rollout at its defaults
@@ -43,8 +45,6 @@ def sb3_model(learner: str, env_config: Any, seed: int):
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.logger import Logger
-
-    from uavbls.envs.gym import ENV_ID
 
     if learner == "sb3_sac":
         env = make_vec_env(ENV_ID, n_envs=1, seed=seed, env_kwargs={"config": env_config})

@@ -21,6 +21,8 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from uavbls.config.validation import ConfigError
 from uavbls.envs import unwrap
+from uavbls.policies.registry import make_baseline
+from uavbls.training.builders import make_env
 
 DEMO_SEED_OFFSET = 7_919  # the demonstrations' episode seed is the run's seed plus this
 
@@ -63,8 +65,6 @@ def demonstration_episodes(config) -> int:
 def demonstrate(config, choices, agent, device: torch.device) -> int:
     """Fill ``agent``'s replay buffer with ``config.algo.warmup_policy``'s noisy episodes (at least
     ``init_random_frames`` frames, whole episodes); returns the frames it added."""
-    from uavbls.policies.registry import make_baseline
-    from uavbls.training.builders import make_env
 
     algo = config.algo
     episodes = demonstration_episodes(config)
