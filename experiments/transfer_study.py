@@ -41,8 +41,8 @@ import numpy as np
 from uavbls.config.compose import compose_train_config
 from uavbls.policies.registry import PLANNER
 from uavbls.study.config import HELD_OUT_SEED
-from uavbls.study.golden import read_golden
 from uavbls.study.jobs import dispatch, write_plan
+from uavbls.study.plan import Run, build_plan
 from uavbls.study.store import (
     current_or_make,
     digest,
@@ -50,7 +50,6 @@ from uavbls.study.store import (
     run_folder_name,
     run_key,
     stale_reason,
-    training_commit,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -76,36 +75,23 @@ def learner_of(algo: str, tokens: bool) -> str:
 
 def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[str]) -> dict[str, Any]:
     source = args.train_n[0]
-    runs: dict[str, dict[str, Any]] = {}
+    runs: list[Run] = []
     budget = [*PLATEAU, f"train.eval_every_frames={args.eval_every}", f"train.total_frames={args.frames}"]
     budget += ["threads=1", "logger=none", "train.progress=false"]
     for seed in args.seeds:
         for n in args.train_n:
             overrides = [*common, *TOKENS, *token_updates, f"env.n_sensors={n}", *budget, f"seed={seed}"]
-            runs[f"tokens_n{n}_s{seed}"] = {
-                "variant": learner_of(args.algo, True),
-                "seed": seed,
-                "overrides": overrides,
-            }
+            runs.append(Run(learner_of(args.algo, True), seed, overrides, label=f"tokens_n{n}"))
         overrides = [*common, f"env.n_sensors={source}", *budget, f"seed={seed}"]
-        runs[f"flat_fixed_s{seed}"] = {"variant": learner_of(args.algo, False), "seed": seed, "overrides": overrides}
-    golden = read_golden()["learners"]
-    variants = {spec["variant"] for spec in runs.values()}
-    missing = variants - set(golden)
-    if missing:
-        raise SystemExit(
-            f"no golden fingerprint for {sorted(missing)}: add it to experiments/results/store/golden.json"
-        )
-    return {
-        "study": args.store.name,
-        "store": str(args.store),
-        "work_dir": str(args.work_dir),
-        "threads": 1,
-        "commit": training_commit(args.allow_dirty or args.store_only or args.quick),
-        "eval": {"episodes": args.episodes, "seed": HELD_OUT_SEED, "checkpoint": "latest"},
-        "golden": {v: golden[v]["fingerprint"] for v in variants},
-        "runs": runs,
-    }
+        runs.append(Run(learner_of(args.algo, False), seed, overrides, label="flat_fixed"))
+    return build_plan(
+        args.store.name,
+        runs,
+        store=args.store,
+        work_dir=args.work_dir,
+        held_out={"episodes": args.episodes, "seed": HELD_OUT_SEED, "checkpoint": "latest"},
+        allow_dirty=args.allow_dirty or args.store_only or args.quick,
+    )
 
 
 def evaluation_slug(env_overrides: dict[str, Any]) -> str:

@@ -1,17 +1,21 @@
 """Every measured number in the docs' prose comes from a committed results file: it is written as a
 value span (``uavbls.report.values``) that renders it from its source, or it sits in a generated
-block (re-rendered from the store by tests/test_results_docs.py). A page must equal its own
-rendering, so a number changed by hand, or a result that moved, fails here; and no measured number
-may stand in the prose outside those, bar the documented exceptions below."""
+block. A page must equal its own rendering, so a number changed by hand, or a result that moved,
+fails here; and no measured number may stand in the prose outside those, bar the documented
+exceptions below. The generated blocks are checked elsewhere, against what renders them:
+tests/test_results_docs.py re-renders the study blocks from the store, and tests/test_shortfall.py
+checks the shortfall tables of docs/algorithms.md against their JSON."""
 
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 
 import pytest
 from conftest import REPO
 
+from uavbls.report import stats
 from uavbls.report.values import SOURCE_NAME, SPAN, render_values
 
 PAGES = ["README.md", *sorted(str(p.relative_to(REPO)) for p in (REPO / "docs").glob("*.md"))]
@@ -69,22 +73,13 @@ NOT_MEASURED: dict[tuple[str, str], str] = {
     ),
 }
 
-# Sections still holding hand-typed numbers that no value span sources yet (issue [LAYERS] item 5,
-# left to do): a debt, not an exception. Each is pinned to the count and a hash of its measured
-# numbers as written (`fingerprint`), so changing, adding or dropping one fails here too; convert
-# the section to value spans (or drop the claims it cannot source) and delete its entry. (The
-# paper's and the config's parameters go in code spans or NOT_MEASURED, not here.)
-NOT_YET_SOURCED: dict[tuple[str, str], tuple[int, str]] = {
-    # the transfer tables' bootstrap intervals: experiments.transfer_study.interval computes them from
-    # the JSON's per_episode lists (hierarchical_bootstrap_ci, rng=0; they reproduce), which no span
-    # reduction expresses; every mean around them is a span
-    ("docs/generalisation.md", "### At the plateau (2026-12-21)"): (22, "bb377c31b56b"),
-    ("docs/generalisation.md", "### The earlier 600-s study (2026-12-16, kept as measured)"): (22, "bd1b893375bb"),
-    ("docs/model.md", "## 4. Speed"): (23, "d2c86d796671"),
-    # the measured sweep's results table: its run folder (multirun/reward_weights/docs_example) was
-    # never committed, so no file holds these; only its figure, docs/figures/sweep_reward_weights_pareto.png
-    ("docs/sweeps.md", "## A measured sweep"): (36, "5449de06578e"),
-}
+# Sections that still hold hand-typed numbers no value span sources yet: a debt, not an exception,
+# and none is left (issue [LAYERS] item 5 paid it off). A page may still be pinned here for a while:
+# (page, heading) → the count and a hash of its measured numbers as written (`fingerprint`), so
+# changing, adding or dropping one fails here too; convert the section to value spans (or drop the
+# claims it cannot source) and delete its entry. (The paper's and the config's parameters go in
+# code spans or NOT_MEASURED, not here.)
+NOT_YET_SOURCED: dict[tuple[str, str], tuple[int, str]] = {}
 
 
 def blank(match: re.Match) -> str:
@@ -147,6 +142,32 @@ def test_no_measured_number_in_the_prose_is_typed_by_hand(page):
     assert not (missing := unsourced(page, text)), (
         f"{page}: measured numbers in the prose that no value span or generated block renders: {missing}"
     )
+
+
+def test_the_interval_reduction_is_the_transfer_study_s_interval():
+    """``ci_low`` / ``ci_high`` over a cell's seeds give the interval that the transfer study's own
+    report prints for that cell (experiments.transfer_study.interval, a separate code path)."""
+    # imported here: the study module pulls in torch and the training stack (seconds), which no
+    # other test of this file needs
+    from experiments.transfer_study import interval
+
+    path = "experiments/results/transfer_study.json"
+    rows = json.loads((REPO / path).read_text())["rows"]
+    cell = ("tokens_n20", 20, 400.0)
+    index = [i for i, r in enumerate(rows) if (r["trained"], r["eval_n"], r["area_m"]) == cell]
+    assert len(index) == 2  # the two seeds, in the file's order (the order interval() sees them in)
+
+    def gathered(key: str) -> str:
+        return " & ".join(f"{'' if k else path}#rows.{i}.{key}" for k, i in enumerate(index))
+
+    episodes = gathered("per_episode")
+    page = (
+        f"<!-- value mean:{gathered('policy')} {{:+.1f}} -->?<!-- /value --> "
+        f"[<!-- value ci_low:{episodes} {{:+.1f}} -->?<!-- /value -->, "
+        f"<!-- value ci_high:{episodes} {{:+.1f}} -->?<!-- /value -->]"
+    )
+    rendered = SPAN.sub(lambda m: m["text"], render_values(page, REPO)).replace("−", "-")
+    assert rendered == interval([rows[i] for i in index])
 
 
 def test_the_exceptions_are_all_still_needed():
@@ -219,3 +240,32 @@ def test_the_span_grammar(tmp_path):
     assert render("R#m / #f *1e6 {:.3f}") == "0.386"
     (tmp_path / "s.json").write_text('{"v": [null, null, 5]}')
     assert render("median:s.json#v {:,.0f}") == "∞"
+
+
+def test_gathering_terms_and_the_interval_reductions(tmp_path):
+    (tmp_path / "r.json").write_text(
+        '{"rows": [{"e": [1.0, 2.0, 3.0], "m": 2.0}, {"e": [5.0, 7.0, 6.0], "m": 6.0}], "x": [1.0, null]}'
+    )
+
+    def render(spec: str) -> str:
+        return SPAN.search(render_values(f"<!-- value {spec} -->?<!-- /value -->", tmp_path))["text"]
+
+    assert render("mean:r.json#rows.0.m & #rows.1.m {:.1f}") == "4.0"
+    assert render("len:r.json#rows.0.e & #rows.1.e & #rows.0.e {:.0f}") == "3"
+    both = "r.json#rows.0.e & #rows.1.e"
+    ci = stats.hierarchical_bootstrap_ci([[1.0, 2.0, 3.0], [5.0, 7.0, 6.0]], confidence=0.95, n_boot=2000, rng=0)
+    assert (
+        render(f"ci_low:{both} {{:.4f}}") == f"{ci.low:.4f}" and render(f"ci_high:{both} {{:.4f}}") == f"{ci.high:.4f}"
+    )
+    one = stats.hierarchical_bootstrap_ci([[1.0, 2.0, 3.0]], confidence=0.95, n_boot=2000, rng=0)
+    assert render("ci_low:r.json#rows.0.e {:.4f}") == f"{one.low:.4f}"  # a flat list is one run
+    for spec, error in [
+        (f"mean:{both} {{:.1f}}", "needs a list of numbers"),
+        ("ci_low:r.json#x {:.1f}", "no null"),
+        ("ci_low:r.json#rows.0.e & #rows.1.m {:.1f}", "not a mix"),
+        ("r.json#rows.0.m & #rows.1.m {:.1f}", "must REDUCE"),
+        ("mean:r.json#rows.0.m & mean:#rows.1.e {:.1f}", "only the first term"),
+        ("r.json#rows.0.m & #rows.1.m - #rows.0.m {:.1f}", "expected TERM"),
+    ]:
+        with pytest.raises(ValueError, match=error):
+            render(spec)

@@ -300,8 +300,8 @@ def test_a_run_that_another_process_holds_is_skipped_not_resumed(tmp_path):
         "runs": {"sac_s0": {"variant": "sac", "seed": 0, "overrides": overrides}},
     }
     folder = f"sac_s0-{run_key(compose_train_config(overrides))}"
-    (tmp_path / "work" / "runs").mkdir(parents=True)
-    with FileLock(tmp_path / "work" / "runs" / f"{folder}.lock"):  # the first launch, training it
+    (tmp_path / "work" / "locks").mkdir(parents=True)
+    with FileLock(tmp_path / "work" / "locks" / f"{folder}.lock"):  # the first launch, training it
         assert train_or_reuse(plan, "sac_s0")["action"] == "held"
     assert not (tmp_path / "work" / "runs" / folder).exists() and not (tmp_path / "store").exists()
 

@@ -7,8 +7,9 @@ A span is an HTML comment pair, invisible when the Markdown renders::
 
 **SOURCE** says where the number comes from: one term, or two joined by `` - ``, `` + `` or
 `` / `` (spaces around the operator; a difference such as a gain between two policies, a ratio
-such as a share of the planner's reward)::
+such as a share of the planner's reward), or two or more gathered by `` & ``::
 
+    SOURCE := TERM | TERM ("-" | "+" | "/") TERM | TERM "&" TERM ["&" TERM ...]
     TERM   := [REDUCE ":"] [FILE] "#" KEY
     FILE   := a repository-relative path of a committed JSON file; a page may name a file or a
               folder once, <!-- source NAME = PATH -->, and write NAME or NAME/rest for it
@@ -17,10 +18,24 @@ such as a share of the planner's reward)::
               "\\" escapes the next character, so a key holding a dot or a space is written
               "env\\.n_sensors" or "sac_pp\\ (reference\\ code)"
     REDUCE := mean | median | min | max | sum | len | count    (of the list at KEY)
+            | ci_low | ci_high                               (of a list of runs' score lists)
 
 ``len`` is the list's length and ``count`` the number of entries that are not null; ``median``
 counts a null as +∞ (a run that never reached a level: the median is ∞ when half of them did
 not), the other reductions skip nulls.
+
+``ci_low`` and ``ci_high`` are the ends of the 95 % interval of the mean of a (runs, episodes)
+matrix that :func:`uavbls.report.stats.hierarchical_bootstrap_ci` gives (runs resampled, then
+episodes within each), with exactly the parameters of the transfer study's tables
+(``experiments/transfer_study.py``'s ``interval``): ``confidence=0.95``, ``n_boot=2000``
+(``stats.N_BOOT``) and ``rng=0``, so a span reproduces the interval the study printed. The list is
+one score list per run (a flat list is one run); its lists must be of equal length and hold no
+null.
+
+`` & `` gathers the values of its terms, in order, into one list, and the REDUCE written on the
+first term (the others take none) reduces that list: a cell's seeds that the JSON keeps in
+separate rows, ``ci_low:T#rows.10.per_episode & #rows.21.per_episode`` (the two runs' episode
+scores as one matrix), or ``mean:T#rows.10.policy & #rows.21.policy`` (the seeds' mean).
 
 **FORMAT** is an optional scale followed by a Python format template with one field::
 
@@ -46,9 +61,13 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from uavbls.report.stats import N_BOOT, hierarchical_bootstrap_ci
+
 SPAN = re.compile(r"<!-- value (?P<spec>(?:(?!-->).)+?) -->(?P<text>.*?)<!-- /value -->", re.S)
 SOURCE_NAME = re.compile(r"<!-- source (?P<name>[A-Za-z_]\w*) = (?P<path>\S+) -->")
-TERM = re.compile(r"(?:(?P<reduce>[a-z]+):)?(?P<file>[^#\s]*)#(?P<key>(?:\\.|[^\s\\])+)$")
+TERM = re.compile(r"(?:(?P<reduce>[a-z_]+):)?(?P<file>[^#\s]*)#(?P<key>(?:\\.|[^\s\\])+)$")
 OPERATORS: dict[str, Callable[[float, float], float]] = {
     "-": lambda a, b: a - b,
     "+": lambda a, b: a + b,
@@ -60,6 +79,28 @@ def _median(values: list) -> float:
     return statistics.median([math.inf if v is None else v for v in values])
 
 
+# experiments/transfer_study.py's interval(): its tables' bootstrap intervals (the module docstring)
+CI_CONFIDENCE, CI_N_BOOT, CI_RNG = 0.95, N_BOOT, 0
+
+
+def _interval_end(end: str) -> Callable[[list], float]:
+    """``ci_low`` / ``ci_high``: one end of the hierarchical bootstrap interval of a list of runs."""
+
+    def reduce(runs: list) -> float:
+        nested = [isinstance(run, list) for run in runs]
+        if any(nested) and not all(nested):
+            raise ValueError(f"ci_{end} needs a list of runs' score lists, or one run's scores, not a mix")
+        scores = runs if any(nested) else [runs]
+        if any(x is None or isinstance(x, bool) or not isinstance(x, (int, float)) for run in scores for x in run):
+            raise ValueError(f"ci_{end} needs lists of numbers (no null)")
+        if len({len(run) for run in scores}) != 1 or not scores[0]:
+            raise ValueError(f"ci_{end} needs runs of one non-zero length, got {[len(run) for run in scores]}")
+        ci = hierarchical_bootstrap_ci(np.asarray(scores), confidence=CI_CONFIDENCE, n_boot=CI_N_BOOT, rng=CI_RNG)
+        return getattr(ci, end)
+
+    return reduce
+
+
 REDUCTIONS: dict[str, Callable[[list], float]] = {
     "mean": lambda v: statistics.fmean(x for x in v if x is not None),
     "median": _median,
@@ -68,7 +109,10 @@ REDUCTIONS: dict[str, Callable[[list], float]] = {
     "sum": lambda v: math.fsum(x for x in v if x is not None),
     "len": len,
     "count": lambda v: sum(x is not None for x in v),
+    "ci_low": _interval_end("low"),
+    "ci_high": _interval_end("high"),
 }
+FLAT = {"mean", "median", "min", "max", "sum"}  # these need a list of numbers (or nulls)
 
 
 def key_segments(key: str) -> list[str]:
@@ -113,13 +157,15 @@ def resolve(file: str, names: dict[str, str]) -> str:
 
 
 def evaluate(source: str, root: Path, names: dict[str, str] | None = None) -> float:
-    """The number a span's SOURCE (one or two terms, see the module docstring) stands for."""
+    """The number a span's SOURCE (terms and operators, see the module docstring) stands for."""
     names = names or {}
     tokens = re.split(r"(?<!\\)\s+", source.strip())  # an escaped space stays in its key
-    if len(tokens) not in (1, 3) or (len(tokens) == 3 and tokens[1] not in OPERATORS):
-        raise ValueError(f"value span {source!r}: expected TERM or TERM (- | + | /) TERM")
-    values, file = [], ""
-    for token in tokens[::2]:
+    operators = set(tokens[1::2])
+    gather = operators == {"&"}
+    if len(tokens) % 2 == 0 or not (len(tokens) == 1 or gather or (len(tokens) == 3 and operators <= set(OPERATORS))):
+        raise ValueError(f"value span {source!r}: expected TERM, TERM (- | + | /) TERM or TERM & TERM [& TERM ...]")
+    values, file, reduce, where = [], "", None, ""
+    for position, token in enumerate(tokens[::2]):
         term = TERM.match(token)
         if term is None:
             raise ValueError(f"value span {source!r}: {token!r} is not [REDUCE:][FILE]#KEY")
@@ -127,17 +173,42 @@ def evaluate(source: str, root: Path, names: dict[str, str] | None = None) -> fl
         if not file:
             raise ValueError(f"value span {source!r}: {token!r} names no file")
         value = lookup(root, file, term["key"])
+        if gather:  # the list is reduced after the loop, by the first term's REDUCE
+            if position and term["reduce"]:
+                raise ValueError(f"value span {source!r}: with &, only the first term takes a REDUCE")
+            if not position:
+                reduce, where = term["reduce"], f"{file}#{term['key']}"
+            values.append(value)
+            continue
         where = f"{file}#{term['key']}"
-        if term["reduce"]:
-            if term["reduce"] not in REDUCTIONS:
-                raise ValueError(f"value span {where}: unknown reduction {term['reduce']!r}")
-            if not isinstance(value, list):
-                raise ValueError(f"value span {where}: {term['reduce']} needs a list there")
-            value = REDUCTIONS[term["reduce"]](value)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"value span {where}: {value!r} is not a number")
-        values.append(float(value))
+        values.append(_reduced(value, term["reduce"], where) if term["reduce"] else _number(value, where))
+    if gather:
+        if reduce is None:
+            raise ValueError(f"value span {source!r}: & gathers a list, which its first term must REDUCE")
+        return _reduced(values, reduce, where)
     return OPERATORS[tokens[1]](*values) if len(values) == 2 else values[0]
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"value span {where}: {value!r} is not a number")
+    return float(value)
+
+
+def _reduced(value: Any, reduce: str, where: str) -> float:
+    """``REDUCTIONS[reduce]`` of the list ``value`` (the term at ``where``), as a number."""
+    if reduce not in REDUCTIONS:
+        raise ValueError(f"value span {where}: unknown reduction {reduce!r}")
+    if not isinstance(value, list):
+        raise ValueError(f"value span {where}: {reduce} needs a list there")
+    if reduce in FLAT and any(
+        x is not None and (isinstance(x, bool) or not isinstance(x, (int, float))) for x in value
+    ):
+        raise ValueError(f"value span {where}: {reduce} needs a list of numbers there")
+    try:
+        return _number(REDUCTIONS[reduce](value), where)
+    except ValueError as error:  # a bootstrap reduction's own complaint: say where
+        raise ValueError(f"value span {where}: {error}") from None
 
 
 def format_value(value: float, fmt: str) -> str:

@@ -44,7 +44,7 @@ from uavbls.config.validation import ConfigError
 from uavbls.evaluate import evaluate_run
 from uavbls.study.golden import platform_info
 from uavbls.study.launch import multirun, output_to
-from uavbls.study.store import current_or_make, eval_curve, run_folder_name, run_key
+from uavbls.study.store import current_or_make, eval_curve, read_record, run_folder_name, run_key, stale_reason
 from uavbls.training.builders import load_run_config
 from uavbls.training.checkpoint import CheckpointError, drop_replay, has_checkpoint
 from uavbls.training.loggers import read_metrics
@@ -127,17 +127,24 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     # One process trains a run at a time: a second launch of the same study (on this machine, or
     # another sharing the work folder through a file system with POSIX locks) skips the runs
     # another process holds, instead of resuming a folder that is being written.
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
-    lock = FileLock(run_dir.parent / f"{folder}.lock")
-    try:
-        lock.acquire(timeout=0)
-    except Timeout:
-        log.warning("%s: another process is training it (%s is held); skipped", name, lock.lock_file)
-        return {"run": name, "action": "held", "record": str(record_path)}
-    try:
-        record, trained = current_or_make(record_path, key=key, golden=golden, make=train, name=name, making="training")
-    finally:
-        lock.release()
+    # A current record needs no lock (and no work folder); training does, and its record is
+    # looked at again once the lock is held, in case the holder has just finished it.
+    if stale_reason(read_record(record_path), key=key, golden=golden) is None:
+        record, trained = current_or_make(record_path, key=key, golden=golden, make=None, name=name)
+    else:
+        (work / "locks").mkdir(parents=True, exist_ok=True)  # beside runs/, whose folders are all runs
+        lock = FileLock(work / "locks" / f"{folder}.lock")
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
+            log.warning("%s: another process is training it (%s is held); skipped", name, lock.lock_file)
+            return {"run": name, "action": "held", "record": str(record_path)}
+        try:
+            record, trained = current_or_make(
+                record_path, key=key, golden=golden, make=train, name=name, making="training"
+            )
+        finally:
+            lock.release()
     if not trained:
         return {"run": name, "action": "reused", "record": str(record_path)}
     assert record is not None

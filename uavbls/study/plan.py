@@ -20,13 +20,17 @@ from uavbls.study.store import read_study, run_key, stale_reason, training_commi
 
 @dataclass
 class Run:
+    """One run of a study: the golden learner it belongs to, its seed and its ``uavbls.train``
+    overrides; named ``<variant>_s<seed>`` unless ``label`` names what it trains instead."""
+
     variant: str
     seed: int
     overrides: list[str]
+    label: str | None = None
 
     @property
     def name(self) -> str:
-        return f"{self.variant}_s{self.seed}"
+        return f"{self.label or self.variant}_s{self.seed}"
 
 
 def plan_runs(cfg: Fig2Config) -> list[Run]:
@@ -64,8 +68,20 @@ def plan_runs(cfg: Fig2Config) -> list[Run]:
     return runs
 
 
-def study_plan(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> dict[str, Any]:
-    """The plan every ``uavbls.study.jobs`` job reads: its run's overrides, the held-out episodes, the store."""
+def build_plan(
+    study: str,
+    runs: list[Run],
+    *,
+    store: Path,
+    work_dir: Path,
+    held_out: dict[str, Any],
+    threads: int = 1,
+    allow_dirty: bool = False,
+) -> dict[str, Any]:
+    """The plan every ``uavbls.study.jobs`` job of a study reads: each run's variant, seed and
+    overrides, the held-out episodes (``episodes``, ``seed``, ``checkpoint``), the store, the
+    committed golden fingerprint of every variant and the commit the records will name (a dirty
+    tree refused unless ``allow_dirty``). Every study plans through it."""
     golden = read_golden()["learners"]
     missing = {run.variant for run in runs} - set(golden)
     if missing:
@@ -74,15 +90,28 @@ def study_plan(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> 
             "(their overrides) and run python -m uavbls.golden --write"
         )
     return {
-        "study": cfg.name,
+        "study": study,
         "store": str(store),
-        "work_dir": str(out_dir),
-        "threads": cfg.threads,
-        "commit": training_commit(cfg.allow_dirty),
-        "eval": {"episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "checkpoint": cfg.checkpoint},
+        "work_dir": str(work_dir),
+        "threads": threads,
+        "commit": training_commit(allow_dirty),
+        "eval": dict(held_out),
         "golden": {run.variant: golden[run.variant]["fingerprint"] for run in runs},
         "runs": {run.name: {"variant": run.variant, "seed": run.seed, "overrides": run.overrides} for run in runs},
     }
+
+
+def study_plan(cfg: Fig2Config, runs: list[Run], out_dir: Path, store: Path) -> dict[str, Any]:
+    """A Fig. 2 study's plan (:func:`build_plan`)."""
+    return build_plan(
+        cfg.name,
+        runs,
+        store=store,
+        work_dir=out_dir,
+        held_out={"episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "checkpoint": cfg.checkpoint},
+        threads=cfg.threads,
+        allow_dirty=cfg.allow_dirty,
+    )
 
 
 def current_records(runs: list[Run], store: Path) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:
