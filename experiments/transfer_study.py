@@ -3,26 +3,27 @@ evaluated at other numbers of sensors and area sizes, next to the Tour, Greedy a
 a policy trained at that number; and a fixed-layout policy on new layouts (how much a one-map
 policy overfits).
 
-``python -m experiments.transfer_study [--algo sac_pp] [--train-n 20 10] [--seeds 0 1] [--jobs 2]``
+``python -m experiments.transfer_study [algo=sac_pp] [train_n=[20,10]] [seeds=[0,1]] [jobs=2]`` (config:
+``conf/transfer/transfer_study.yaml``, every field documented in ``uavbls.study.config.TransferConfig``)
 
 Training goes through the results store, like Fig. 2 (``uavbls.study.jobs``): every run is one job
-of ``python -m uavbls.study.jobs -m ... hydra/launcher=<--launcher>``, trained until its held-out
+of ``python -m uavbls.study.jobs -m ... hydra/launcher=<launcher>``, trained until its held-out
 evaluation reward flattens (evaluations every 51 200 frames, the plateau criterion of
-``profile=converged``) or its frame cap (``--frames``), and reused on any machine while its
+``profile=converged``) or its frame cap (``frames``), and reused on any machine while its
 config and its learner's golden fingerprint match. The runs:
 
 - ``tokens_n<N>``: ``model.actor=performer model.tokens=sensors model.critic=set env.layout=resample``
-  at ``env.n_sensors=N`` for N in ``--train-n`` (the first is the transfer source, by default 20),
+  at ``env.n_sensors=N`` for N in ``train_n`` (the first is the transfer source, by default 20),
   with batches of 256 (``TOKEN_UPDATES``);
 - ``flat_fixed``: the default flat policy on the default fixed layout, at the source N.
 
 Evaluation (``uavbls.evaluate.evaluate_run``, the CLI's code, on held-out episode seeds, so on
-layouts never seen in training): the source's token policies at each ``--eval-n`` and
-``--areas`` (square side, m) on resampled layouts; each ``tokens_n<N>`` at its own N; the flat
+layouts never seen in training): the source's token policies at each ``eval_n`` and
+``areas`` (square side, m) on resampled layouts; each ``tokens_n<N>`` at its own N; the flat
 policy on resampled layouts of its N and area, and on its own layout. Each evaluation is a record
 of the store too (it needs the run's checkpoint once), with the reference policies on the same
-episodes. ``--out`` (JSON), the table and the figure are built from the store alone;
-``--store-only`` builds them without training anything, from what the store holds so far (a run,
+episodes. ``out`` (JSON), the table and the figure are built from the store alone;
+``store_only=true`` builds them without training anything, from what the store holds so far (a run,
 or an evaluation whose run folder is not on this machine, that the store lacks is listed as
 pending, and the cells that need it are left out).
 """
@@ -30,17 +31,22 @@ pending, and the cells that need it are left out).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
 from pathlib import Path
 from typing import Any
 
+import hydra
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from uavbls.conf import CONF_DIR
 
 from uavbls.config.compose import compose_train_config
+from uavbls.config.schemas import register_configs
 from uavbls.policies.registry import PLANNER
-from uavbls.study.config import HELD_OUT_SEED
+from uavbls.study.config import HELD_OUT_SEED, TransferConfig
 from uavbls.study.jobs import dispatch, write_plan
 from uavbls.study.plan import Run, build_plan
 from uavbls.study.store import (
@@ -53,6 +59,7 @@ from uavbls.study.store import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
+register_configs()
 OBJECTIVE = "eval/episode_reward"
 TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set", "env.layout=resample"]
 # A token update costs about the same per sample at any batch (docs/generalisation.md), so the
@@ -158,37 +165,13 @@ def transfer_evaluation(
     return record
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algo", default="sac_pp")
-    parser.add_argument("--train-n", type=int, nargs="+", default=[20, 10])
-    parser.add_argument("--eval-n", type=int, nargs="+", default=[5, 10, 20, 30, 50])
-    parser.add_argument("--areas", type=float, nargs="+", default=[400.0, 600.0], help="square area sides [m]")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument(
-        "--frames", type=int, default=3_072_000, help="each run's frame cap (it stops earlier at its plateau)"
-    )
-    parser.add_argument("--eval-every", type=int, default=EVAL_EVERY_FRAMES, help="frames between evaluations")
-    parser.add_argument("--episodes", type=int, default=16)
-    parser.add_argument("--jobs", type=int, default=2, help="joblib lanes")
-    parser.add_argument("--launcher", default="joblib", help="joblib | submitit_local | slurm_cluster | basic")
-    parser.add_argument("--work-dir", type=Path, default=Path("outputs/transfer_study"))
-    parser.add_argument(
-        "--store", type=Path, default=None, help="default: experiments/results/store/transfer_study-<algo>"
-    )
-    parser.add_argument("--out", type=Path, default=Path("experiments/results/transfer_study.json"))
-    parser.add_argument(
-        "--planner", action="store_true", help="score the MPC planner beside the Tour in every cell (≈ 0.3 s per slot)"
-    )
-    parser.add_argument("--quick", action="store_true", help="a smoke run: tiny scenario and budget, one seed")
-    parser.add_argument("--report", action="store_true", help="only print the table and draw the figure of --out")
-    parser.add_argument("--allow-dirty", action="store_true", help="train from a tree with uncommitted changes")
-    parser.add_argument(
-        "--store-only",
-        action="store_true",
-        help="train nothing: build --out, the table and the figure from the store's records so far, naming what is pending",
-    )
-    args = parser.parse_args()
+@hydra.main(config_path=str(CONF_DIR / "transfer"), config_name="transfer_study", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    config = OmegaConf.to_object(cfg)
+    assert isinstance(config, TransferConfig)
+    args = argparse.Namespace(**dataclasses.asdict(config))
+    args.out, args.work_dir = Path(args.out), Path(args.work_dir)
+    args.store = Path(args.store) if args.store is not None else None
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
         return
@@ -316,7 +299,7 @@ def report(results: dict[str, Any], figure: Path) -> None:
     print()
     print(
         "| trained | eval N | area (m) | policy (95 % CI over seeds and episodes) | trained at this N "
-        "| on its training layout | Tour | Greedy P_max | random | MPC planner (--planner) |"
+        "| on its training layout | Tour | Greedy P_max | random | MPC planner (planner=true) |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     keys = sorted({(r["trained"], r["eval_n"], r["area_m"]) for r in rows})

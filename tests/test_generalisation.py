@@ -181,7 +181,7 @@ def test_evaluation_layouts_are_never_training_layouts_and_repeat_for_one_seed(c
 def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_path):
     out, store = tmp_path / "transfer.json", tmp_path / "store"
     # one lane: joblib runs the jobs in the dispatching process (test_launch covers its lanes)
-    args = ["--quick", "--jobs", "1", "--work-dir", str(tmp_path / "work"), "--store", str(store), "--out", str(out)]
+    args = ["quick=true", "jobs=1", f"work_dir={tmp_path / 'work'}", f"store={store}", f"out={out}"]
     result = run_cli("experiments.transfer_study", args, cwd=REPO, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     results = json.loads(out.read_text())
@@ -222,7 +222,7 @@ def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_p
 
     # Part-way, from the store alone: a run it lacks is named and its cells left out, nothing trains.
     (store / "tokens_n6_s0.json").unlink()
-    part = run_cli("experiments.transfer_study", [*args, "--store-only"], cwd=REPO, timeout=300)
+    part = run_cli("experiments.transfer_study", [*args, "store_only=true"], cwd=REPO, timeout=300)
     assert part.returncode == 0, part.stderr[-3000:]
     partial = json.loads(out.read_text())
     assert partial["pending"] == ["tokens_n6_s0"] and "not in the store yet: tokens_n6_s0" in part.stdout
@@ -240,7 +240,7 @@ def test_the_committed_transfer_results_are_rendered_from_the_store(tmp_path):
 
     out, work = tmp_path / "transfer.json", tmp_path / "work"
     result = run_cli(
-        "experiments.transfer_study", ["--store-only", "--work-dir", str(work), "--out", str(out)], cwd=REPO
+        "experiments.transfer_study", ["store_only=true", f"work_dir={work}", f"out={out}"], cwd=REPO
     )
     assert result.returncode == 0, result.stderr[-3000:]
     rendered, committed = (
@@ -261,7 +261,7 @@ def test_the_committed_transfer_results_are_rendered_from_the_store(tmp_path):
     # the earlier 600-s study's that it is compared with (its JSON redrawn in a scratch folder).
     earlier = tmp_path / "600s.json"
     earlier.write_text((REPO / "experiments/results/transfer_study_600s.json").read_text())
-    earlier_report = run_cli("experiments.transfer_study", ["--report", "--out", str(earlier)], cwd=REPO)
+    earlier_report = run_cli("experiments.transfer_study", ["report=true", f"out={earlier}"], cwd=REPO)
     assert earlier_report.returncode == 0, earlier_report.stderr[-3000:]
     page = (REPO / "docs/generalisation.md").read_text()
     section = page[page.index("### At the plateau") : page.index("### The earlier 600-s study")]

@@ -111,6 +111,8 @@ for group, options in groups.items():
 for name in ("evaluate", "study_job", "launch_job"):
     compose_config(CONF_DIR, name, [])
     composed.append(name)
+compose_config(CONF_DIR / "transfer", "transfer_study", [])
+composed.append("transfer_study")
 for profile in sorted(p.stem for p in (CONF_DIR / "fig2" / "profile").glob("*.yaml")):
     compose_fig2([f"profile={profile}"])
     composed.append(f"fig2 profile={profile}")
@@ -133,7 +135,7 @@ def test_the_installed_wheel_composes_every_shipped_config_from_another_folder(i
         for p in (REPO / "conf" / g).glob("*.yaml")
     }
     expected |= {f"fig2 profile={p.stem}" for p in (REPO / "conf" / "fig2" / "profile").glob("*.yaml")}
-    assert expected | {"evaluate", "study_job", "launch_job"} == set(answer["composed"])
+    assert expected | {"evaluate", "study_job", "launch_job", "transfer_study"} == set(answer["composed"])
     assert answer["golden"] == sorted(json.loads((REPO / "uavbls" / "study" / "golden.json").read_text())["learners"])
     assert not any(elsewhere.iterdir())
 

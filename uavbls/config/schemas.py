@@ -13,7 +13,7 @@ from hydra.core.config_store import ConfigStore
 from uavbls.algos import ALGORITHMS
 from uavbls.config.schema import Config, EvaluateConfig, LoggerConfig, ModelConfig, ReplayConfig
 from uavbls.envs.config import EnvConfig
-from uavbls.study.config import Fig2Config, LaunchJobConfig, StudyJobConfig
+from uavbls.study.config import Fig2Config, LaunchJobConfig, StudyJobConfig, TransferConfig
 
 
 def register_configs() -> None:
@@ -21,7 +21,8 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
-    cs.store(name="fig2_schema", node=Fig2Config)  # the studies (conf/fig2/)
+    cs.store(name="fig2_schema", node=Fig2Config)  # the Fig. 2 studies (conf/fig2/)
+    cs.store(name="transfer_schema", node=TransferConfig)  # the transfer study (conf/transfer/)
     cs.store(name="study_job_schema", node=StudyJobConfig)
     cs.store(name="launch_job_schema", node=LaunchJobConfig)
     cs.store(group="env", name="env_schema", node=EnvConfig)

@@ -147,3 +147,38 @@ class LaunchJobConfig:
 
     plan: str = MISSING  # the plan (JSON) of module calls, written by write_call_plan
     job: str = MISSING  # the name of the call this job runs
+
+
+@dataclass
+class TransferConfig:
+    """Arguments of the transfer study (``python -m experiments.transfer_study``, ``conf/transfer/``):
+    token policies trained at ``train_n`` sensors, evaluated zero-shot at ``eval_n`` and ``areas``."""
+
+    algo: str = "sac_pp"  # the learner of every run
+    train_n: list[int] = field(
+        default_factory=lambda: [20, 10]
+    )  # sensors the token runs train at; the first is the source
+    eval_n: list[int] = field(default_factory=lambda: [5, 10, 20, 30, 50])  # sensors the source is evaluated at
+    areas: list[float] = field(default_factory=lambda: [400.0, 600.0])  # square area sides [m] it is evaluated on
+    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    frames: int = 3_072_000  # each run's frame cap (it stops earlier at its plateau)
+    eval_every: int = 51_200  # frames between a run's evaluations (the plateau rule reads them)
+    episodes: int = 16  # held-out episodes of every evaluation (seed HELD_OUT_SEED)
+    jobs: int = 2  # joblib lanes
+    launcher: str = "joblib"  # one of LAUNCHERS
+    work_dir: str = "outputs/transfer_study"  # run folders and logs (not in git)
+    store: str | None = None  # the store folder; None: experiments/results/store/transfer_study-<algo>
+    out: str = "experiments/results/transfer_study.json"  # the study's results (JSON; its figure beside it)
+    planner: bool = False  # score the MPC planner beside the Tour in every cell (about 0.3 s per slot)
+    quick: bool = False  # a smoke run: tiny scenario and budget, one seed
+    report: bool = False  # only print the table and draw the figure of ``out``
+    store_only: bool = False  # train nothing: ``out``, table and figure from the store so far, pending runs named
+    allow_dirty: bool = False  # train from a tree with uncommitted changes (the records say +dirty)
+
+    def __post_init__(self) -> None:
+        if self.launcher not in LAUNCHERS:
+            raise ValueError(f"launcher={self.launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
+        if not self.train_n or not self.seeds:
+            raise ValueError("train_n and seeds each need at least one value")
+        if self.jobs < 1 or self.episodes < 1 or self.frames < 1 or self.eval_every < 1:
+            raise ValueError("jobs, episodes, frames and eval_every must be integers >= 1")
