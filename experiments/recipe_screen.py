@@ -33,6 +33,8 @@ CANDIDATES: dict[str, list[str]] = {
     "horizon": ["algo.gamma=0.995", "algo.n_step=5"],
     # twice the gradient steps on batches a quarter the size
     "small_batch": ["algo.batch_size=256", "algo.utd_ratio=0.015625"],
+    # four times the gradient steps on batches an eighth the size (the same samples per transition)
+    "batch128": ["algo.batch_size=128", "algo.utd_ratio=0.03125"],
     "tau_alpha_small_batch": ["algo.tau=0.05", "algo.lr_alpha=3e-3", "algo.batch_size=256", "algo.utd_ratio=0.015625"],
     "all": [
         "algo.tau=0.05",
@@ -96,7 +98,13 @@ def main(argv: list[str] | None = None) -> None:
         launch(plan, list(jobs), jobs=args.jobs)
     results: dict[str, Any] = {}
     for name in args.candidates:
-        runs = {seed: summarise(args.work_dir / "runs" / f"{name}_s{seed}") for seed in args.seeds}
+        # every seed of the candidate finished in the work folder, from this call or an earlier one
+        finished = sorted(
+            int(folder.name.rsplit("_s", 1)[1])
+            for folder in (args.work_dir / "runs").glob(f"{name}_s*")
+            if (folder / "eval_summary.json").exists() and folder.name.rsplit("_s", 1)[0] == name
+        )
+        runs = {seed: summarise(args.work_dir / "runs" / f"{name}_s{seed}") for seed in finished}
         rewards = [run["reward"] for run in runs.values()]
         results[name] = {
             "overrides": CANDIDATES[name],

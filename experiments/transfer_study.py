@@ -66,6 +66,9 @@ TOKENS = ["model.actor=performer", "model.tokens=sensors", "model.critic=set", "
 # off-policy learners train token runs on batches of 256, 4× the updates of the regime's 1024;
 # 32 updates per 1024 frames keep its replay ratio (each transition sampled ≈ 8 times).
 TOKEN_UPDATES = ["algo.batch_size=256", "algo.utd_ratio=0.03125"]
+# The flat runs at the recipe the committed study was measured with (the parallel regime's batches
+# of 1024 × 8 before experiments/results/recipe_screen.json), so that their records keep their keys.
+MEASURED_FLAT_RECIPE = ["algo.batch_size=1024", "algo.utd_ratio=0.0078125"]
 # The converged profile's stop: a plateau of the held-out evaluations, judged every 51 200 frames.
 PLATEAU = ["train.plateau_window=5", "train.plateau_tolerance=10.0"]
 EVAL_EVERY_FRAMES = 51_200
@@ -80,7 +83,9 @@ def learner_of(algo: str, tokens: bool) -> str:
     return f"{algo}_tokens" if tokens else algo
 
 
-def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[str]) -> dict[str, Any]:
+def plan_study(
+    args: argparse.Namespace, common: list[str], token_updates: list[str], flat_recipe: list[str]
+) -> dict[str, Any]:
     source = args.train_n[0]
     runs: list[Run] = []
     budget = [*PLATEAU, f"train.eval_every_frames={args.eval_every}", f"train.total_frames={args.frames}"]
@@ -89,7 +94,7 @@ def plan_study(args: argparse.Namespace, common: list[str], token_updates: list[
         for n in args.train_n:
             overrides = [*common, *TOKENS, *token_updates, f"env.n_sensors={n}", *budget, f"seed={seed}"]
             runs.append(Run(learner_of(args.algo, True), seed, overrides, label=f"tokens_n{n}"))
-        overrides = [*common, f"env.n_sensors={source}", *budget, f"seed={seed}"]
+        overrides = [*common, *flat_recipe, f"env.n_sensors={source}", *budget, f"seed={seed}"]
         runs.append(Run(learner_of(args.algo, False), seed, overrides, label="flat_fixed"))
     return build_plan(
         args.store.name,
@@ -187,9 +192,10 @@ def main(cfg: DictConfig) -> None:
         token_updates = ["algo.batch_size=16", "algo.utd_ratio=0.0625"]
     from uavbls.algos import get_algorithm
 
-    if not get_algorithm(args.algo).uses_replay:
-        token_updates = []  # PPO has minibatches, not replayed batches
-    plan = plan_study(args, common, token_updates)
+    replayed = get_algorithm(args.algo).uses_replay  # PPO has minibatches, not replayed batches
+    token_updates = token_updates if replayed else []
+    flat_recipe = MEASURED_FLAT_RECIPE if replayed and not args.quick else []
+    plan = plan_study(args, common, token_updates, flat_recipe)
     plan["planner"] = args.planner
     plan_path = write_plan(args.work_dir / "plan.json", plan)
     if not args.store_only:

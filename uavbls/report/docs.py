@@ -4,6 +4,7 @@ from the committed files they cite (``uavbls.report.values``)."""
 
 from __future__ import annotations
 
+import argparse
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -65,3 +66,24 @@ def render_page(text: str, root: Path, reports: Reports | None = None) -> str:
     """A whole page re-rendered: its generated blocks from the store, then its value spans from
     the files under ``root`` (the clone) that they cite."""
     return render_values(render_docs(text, reports), root)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m uavbls.report.docs PAGE [PAGE ...]``: re-render pages in place, from the folder
+    the value spans' paths are relative to (the clone's root)."""
+    parser = argparse.ArgumentParser(prog="python -m uavbls.report.docs", description=main.__doc__.splitlines()[0])
+    parser.add_argument("pages", nargs="+", type=Path)
+    parser.add_argument("--root", type=Path, default=Path.cwd(), help="where the spans' paths start (default: here)")
+    args = parser.parse_args(argv)
+    reports: Reports = {}
+    for page in args.pages:
+        text = page.read_text()
+        rendered = render_page(text, args.root, reports)
+        if rendered != text:
+            page.write_text(rendered)
+        print(f"{page}: {'re-rendered' if rendered != text else 'unchanged'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -39,9 +39,12 @@ train_overrides:
   - train.plots=false
 # Evaluation cadence in frames: 50 collected batches (400 updates) for the off-policy learners, 8
 # rollouts (256 updates) for PPO.
+# The off-policy learners at the recipe these studies were measured with, batches of 1024 sampled
+# 8 times per collected batch (the parallel regime's before experiments/results/recipe_screen.json):
+# their records keep their keys. [FIG2-BUDGET] trains them again on today's defaults.
 algo_overrides:
-  sac_pp: [train.eval_every_frames=51_200]
-  sac: [train.eval_every_frames=51_200]
-  td3: [train.eval_every_frames=51_200]
-  tqc: [train.eval_every_frames=51_200]
+  sac_pp: [train.eval_every_frames=51_200, algo.batch_size=1024, algo.utd_ratio=0.0078125]
+  sac: [train.eval_every_frames=51_200, algo.batch_size=1024, algo.utd_ratio=0.0078125]
+  td3: [train.eval_every_frames=51_200, algo.batch_size=1024, algo.utd_ratio=0.0078125]
+  tqc: [train.eval_every_frames=51_200, algo.batch_size=1024, algo.utd_ratio=0.0078125]
   ppo: [train.eval_every_frames=262_144]
