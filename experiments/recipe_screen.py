@@ -108,6 +108,7 @@ def main(argv: list[str] | None = None) -> None:
         rewards = [run["reward"] for run in runs.values()]
         results[name] = {
             "overrides": CANDIDATES[name],
+            "seeds": sorted(runs),
             "runs": runs,
             "mean_reward": statistics.mean(rewards),
             "mean_over_tour": statistics.mean(run["reward"] - run["tour"] for run in runs.values()),

@@ -42,34 +42,38 @@ HEADING = re.compile(r"^#{1,6} .*$", re.M)
 
 # Sections whose numbers are not measurements of this project but the paper's or the literature's
 # parameters (the config's defaults), quoted from the source they name, or what the model's formulas
-# give with them: (page, heading) → why.
-NOT_MEASURED: dict[tuple[str, str], str] = {
+# give with them: (page, heading) → why, and the count and hash of those numbers as written
+# (`fingerprint`), so that changing one fails here: check it against its source, then re-pin.
+NOT_MEASURED: dict[tuple[str, str], tuple[str, int, str]] = {
     ("docs/model.md", "### `uav` (`UavConfig`, C3–C5 and propulsion)"): (
-        "UavConfig's defaults (uavbls/envs/config.py): Zeng et al.'s Table I rotor constants, as "
-        "shared/reference/parameters.md lists them, and the powers derived from them (P0, Pi, v0, hover, "
-        "minimum and 20 m/s power: tests/test_physics.py)"
+        "UavConfig's defaults (uavbls/envs/config.py): Zeng et al.'s Table I rotor constants, as shared/reference/parameters.md lists them, and the powers derived from them (P0, Pi, v0, hover, minimum and 20 m/s power: tests/test_physics.py)",
+        16,
+        "1e19d7ae40ff",
     ),
     ("docs/model.md", "### `wpt` (`WptConfig`, eqs. 1–2)"): (
-        "WptConfig's defaults (uavbls/envs/config.py; carrier, sensitivity, saturation and the efficiency "
-        "fit of shared/reference/parameters.md) and what eqs. 1–2 give with them: λ, D_max, the received "
-        "power, η and harvest at 50 m (tests/test_physics.py, tests/test_env.py)"
+        "WptConfig's defaults (uavbls/envs/config.py; carrier, sensitivity, saturation and the efficiency fit of shared/reference/parameters.md) and what eqs. 1–2 give with them: λ, D_max, the received power, η and harvest at 50 m (tests/test_physics.py, tests/test_env.py)",
+        20,
+        "b4327ce8b3c6",
     ),
     ("docs/model.md", "### `channel` (`ChannelConfig`, eqs. 3–6 and C6)"): (
-        "ChannelConfig's defaults (uavbls/envs/config.py): Al-Hourani's urban S-curve and the κ, β0, α, σ² "
-        "of shared/reference/parameters.md, and the SNR and rate right below the UAV that eq. 6 gives with them"
+        "ChannelConfig's defaults (uavbls/envs/config.py): Al-Hourani's urban S-curve and the κ, β0, α, σ² of shared/reference/parameters.md, and the SNR and rate right below the UAV that eq. 6 gives with them",
+        13,
+        "d3a229423b02",
     ),
     ("docs/model.md", "## 3.2 Why the power control is near bang-bang"): (
-        "computed from the defaults, not measured: the harvest threshold P_min (4π d)²/λ² and one sensor's "
-        "harvest, rate and reward terms at four powers (tests/reference_model.py), and the parameters behind them"
+        "computed from the defaults, not measured: the harvest threshold P_min (4π d)²/λ² and one sensor's harvest, rate and reward terms at four powers (tests/reference_model.py), and the parameters behind them",
+        22,
+        "dfb983d0b7d7",
     ),
     ("docs/algorithms.md", "## Training regimes (`regime=parallel | per_frame`)"): (
-        "the massively parallel literature's settings (FastTD3, FastSAC, PQL, Isaac-Gym PPO: envs, batch, τ, γ, "
-        "α₀, noise ranges, FastSAC's arXiv number), quoted from the sources the table names; the section's own "
-        "measurements are value spans and its config values code spans"
+        "the massively parallel literature's settings (FastTD3, FastSAC, PQL, Isaac-Gym PPO: envs, batch, τ, γ, α₀, noise ranges, FastSAC's arXiv number), quoted from the sources the table names; the section's own measurements are value spans and its config values code spans",
+        12,
+        "3de6cd7ce503",
     ),
     ("docs/algorithms.md", "## Hyperparameters and their sources"): (
-        "the MuJoCo settings' warm-up (10⁴ to 2.5 × 10⁴ frames), quoted from the sources the table names; the "
-        "schema defaults are code spans (uavbls/algos/*.py) and the update timings value spans"
+        "the MuJoCo settings' warm-up (10⁴ to 2.5 × 10⁴ frames), quoted from the sources the table names; the schema defaults are code spans (uavbls/algos/*.py) and the update timings value spans",
+        1,
+        "b8736b999909",
     ),
 }
 
@@ -119,6 +123,12 @@ def unsourced(page: str, text: str) -> list[tuple[str, str]]:
     missing = []
     for section, numbers in by_section.items():
         if (page, section) in NOT_MEASURED:
+            _, count, digest = NOT_MEASURED[(page, section)]
+            if (len(numbers), fingerprint(numbers)) == (count, digest):
+                continue
+            missing += [
+                (section, f"{n} (a parameter section whose numbers changed: check, then re-pin)") for n in numbers
+            ]
             continue
         pin = NOT_YET_SOURCED.get((page, section))
         if pin is not None and pin == (len(numbers), fingerprint(numbers)):
@@ -269,3 +279,20 @@ def test_gathering_terms_and_the_interval_reductions(tmp_path):
     ]:
         with pytest.raises(ValueError, match=error):
             render(spec)
+
+
+def test_a_changed_parameter_in_a_parameter_section_fails():
+    """Sections of the paper's parameters are not rendered from results, but they are pinned: a
+    number changed there by hand is caught as surely as a spanned one."""
+    (page, section), _ = next(iter(NOT_MEASURED.items()))
+    text = (REPO / page).read_text()
+    assert not unsourced(page, text)
+    numbers = [n for s, n in measured_numbers(text) if s == section]
+    start = text.index(section)
+    at = text.index(numbers[0], start)
+    changed = (
+        text[:at]
+        + numbers[0].replace(numbers[0][-1], "7" if numbers[0][-1] != "7" else "8", 1)
+        + text[at + len(numbers[0]) :]
+    )
+    assert unsourced(page, changed)
