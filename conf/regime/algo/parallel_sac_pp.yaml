@@ -1,7 +1,7 @@
 # @package _global_
 # sac_pp, massively parallel (docs/algorithms.md, "Training regimes"): 256 envs, 1024 frames per batch
-# (4 slots per env), batches of 1024 sampled 8 times per collected batch (each transition is
-# sampled ≈ 8 times, as FastSAC and Parallel Q-Learning do), 3-step returns, a 10-batch random
+# (4 slots per env), batches of 256 sampled 16 times per collected batch (each transition is
+# sampled ≈ 4 times; batches of 1024 × 8, the low end of FastSAC and PQL, until 9151d82), 3-step returns, a 10-batch random
 # warm-up. Measured on the 2-core CPU: +159 on the held-out episodes after 300 s and still rising, against +15
 # for the per-frame regime in the same 300 s (experiments/results/curves_sac_pp_parallel.json, curves_sac_pp_per_frame.json).
 train:

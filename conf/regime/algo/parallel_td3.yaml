@@ -1,7 +1,7 @@
 # @package _global_
 # td3, massively parallel (docs/algorithms.md, "Training regimes"): 256 envs, 1024 frames per batch
-# (4 slots per env), batches of 1024 sampled 8 times per collected batch (each transition is
-# sampled ≈ 8 times, as FastSAC and Parallel Q-Learning do), 3-step returns, a 10-batch random
+# (4 slots per env), batches of 256 sampled 16 times per collected batch (each transition is
+# sampled ≈ 4 times; batches of 1024 × 8, the low end of FastSAC and PQL, until 9151d82), 3-step returns, a 10-batch random
 # warm-up, and LayerNorm critics (as FastSAC/FastTD3): without them SAC rose to +192 and fell back to
 # +41 within 240 s; with them it ended at +153 and SAC-PP at +179 against +154 (docs/algorithms.md).
 train:
