@@ -239,9 +239,7 @@ def test_the_committed_transfer_results_are_rendered_from_the_store(tmp_path):
     import re
 
     out, work = tmp_path / "transfer.json", tmp_path / "work"
-    result = run_cli(
-        "experiments.transfer_study", ["store_only=true", f"work_dir={work}", f"out={out}"], cwd=REPO
-    )
+    result = run_cli("experiments.transfer_study", ["store_only=true", f"work_dir={work}", f"out={out}"], cwd=REPO)
     assert result.returncode == 0, result.stderr[-3000:]
     rendered, committed = (
         json.loads(out.read_text()),

@@ -27,6 +27,19 @@ from uavbls.study.store import NON_DEFINING, read_record, read_study, run_key, s
 from uavbls.training.checkpoint import load_checkpoint, manifest_path
 
 
+def tiny_plan(tmp_path, study: str, runs: dict) -> dict:
+    """A study plan of SAC runs into ``tmp_path``'s store and work folder, scored on 3 episodes."""
+    return {
+        "study": study,
+        "store": str(tmp_path / "store"),
+        "work_dir": str(tmp_path / "work"),
+        "threads": 1,
+        "eval": {"episodes": 3, "seed": 5, "checkpoint": "latest"},
+        "golden": {"sac": "fingerprint-of-sac"},
+        "runs": runs,
+    }
+
+
 def test_the_key_ignores_only_settings_that_cannot_move_a_number():
     base = compose_train_config(["algo=sac"])
     key = run_key(base)
@@ -225,15 +238,7 @@ def test_a_study_job_stopped_by_a_signal_resumes_to_the_record_of_an_unbroken_ru
     overrides = ["algo=sac", *TINY, *TINY_ALGO["default"], "regime=per_frame", "threads=1", "device=cpu"]
     overrides = [*overrides, "train.total_frames=640", "seed=0"]  # checkpoints every 128 frames
     runs = {name: {"variant": "sac", "seed": 0, "overrides": overrides} for name in ("stopped", "unbroken")}
-    plan = {
-        "study": "resume-test",
-        "store": str(tmp_path / "store"),
-        "work_dir": str(tmp_path / "work"),
-        "threads": 1,
-        "eval": {"episodes": 3, "seed": 5, "checkpoint": "latest"},
-        "golden": {"sac": "fingerprint-of-sac"},
-        "runs": runs,
-    }
+    plan = tiny_plan(tmp_path, "resume-test", runs)
     plan_path = write_plan(tmp_path / "plan.json", plan)
     # one job for both runs, as a local lane runs its queue: the signal must stop the job, not
     # only its current run (the next one queued on it is not started)
@@ -290,15 +295,7 @@ def test_a_run_that_another_process_holds_is_skipped_not_resumed(tmp_path):
     from uavbls.study.jobs import train_or_reuse
 
     overrides = ["algo=sac", *TINY, *TINY_ALGO["default"], "regime=per_frame", "threads=1", "device=cpu", "seed=0"]
-    plan = {
-        "study": "lock-test",
-        "store": str(tmp_path / "store"),
-        "work_dir": str(tmp_path / "work"),
-        "threads": 1,
-        "eval": {"episodes": 2, "seed": 5, "checkpoint": "latest"},
-        "golden": {"sac": "fingerprint-of-sac"},
-        "runs": {"sac_s0": {"variant": "sac", "seed": 0, "overrides": overrides}},
-    }
+    plan = tiny_plan(tmp_path, "lock-test", {"sac_s0": {"variant": "sac", "seed": 0, "overrides": overrides}})
     folder = f"sac_s0-{run_key(compose_train_config(overrides))}"
     (tmp_path / "work" / "locks").mkdir(parents=True)
     with FileLock(tmp_path / "work" / "locks" / f"{folder}.lock"):  # the first launch, training it

@@ -5,6 +5,8 @@ defaults:
   - transfer_schema
   - _self_
 
+out: experiments/results/transfer_study.json  # relative to the folder it is started in (the clone)
+
 hydra:
   run:
     dir: ${work_dir}

@@ -27,7 +27,7 @@ not), the other reductions skip nulls.
 ``ci_low`` and ``ci_high`` are the ends of the 95 % interval of the mean of a (runs, episodes)
 matrix that :func:`uavbls.report.stats.hierarchical_bootstrap_ci` gives (runs resampled, then
 episodes within each), with exactly the parameters of the transfer study's tables
-(``experiments/transfer_study.py``'s ``interval``): ``confidence=0.95``, ``n_boot=2000``
+(the transfer study's ``interval``): ``confidence=0.95``, ``n_boot=2000``
 (``stats.N_BOOT``) and ``rng=0``, so a span reproduces the interval the study printed. The list is
 one score list per run (a flat list is one run); its lists must be of equal length and hold no
 null.
@@ -79,7 +79,7 @@ def _median(values: list) -> float:
     return statistics.median([math.inf if v is None else v for v in values])
 
 
-# experiments/transfer_study.py's interval(): its tables' bootstrap intervals (the module docstring)
+# the transfer study's interval(): its tables' bootstrap intervals (the module docstring)
 CI_CONFIDENCE, CI_N_BOOT, CI_RNG = 0.95, N_BOOT, 0
 
 

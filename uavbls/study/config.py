@@ -151,7 +151,7 @@ class LaunchJobConfig:
 
 @dataclass
 class TransferConfig:
-    """Arguments of the transfer study (``python -m experiments.transfer_study``, ``conf/transfer/``):
+    """Arguments of the transfer study (``conf/transfer/transfer_study.yaml``, which sets its paths):
     token policies trained at ``train_n`` sensors, evaluated zero-shot at ``eval_n`` and ``areas``."""
 
     algo: str = "sac_pp"  # the learner of every run
@@ -167,8 +167,8 @@ class TransferConfig:
     jobs: int = 2  # joblib lanes
     launcher: str = "joblib"  # one of LAUNCHERS
     work_dir: str = "outputs/transfer_study"  # run folders and logs (not in git)
-    store: str | None = None  # the store folder; None: experiments/results/store/transfer_study-<algo>
-    out: str = "experiments/results/transfer_study.json"  # the study's results (JSON; its figure beside it)
+    store: str | None = None  # the store folder; None: the clone's store folder transfer_study-<algo>
+    out: str = MISSING  # the study's results (JSON; its figure beside it)
     planner: bool = False  # score the MPC planner beside the Tour in every cell (about 0.3 s per slot)
     quick: bool = False  # a smoke run: tiny scenario and budget, one seed
     report: bool = False  # only print the table and draw the figure of ``out``
