@@ -9,7 +9,7 @@ to, and whether a record still stands, are ``uavbls.study.external``'s)
 **The same rules as our PPO in that study.** The env config, the curve's evaluation episodes
 (``eval.episodes`` of ``seed + eval.seed_offset``), the evaluation cadence
 (``train.eval_every_frames``), the plateau criterion (``train.plateau_window`` /
-``plateau_tolerance``, ``uavbls.report.stats.plateau_reached``) and the frame cap are those of the study's
+``plateau_tolerance``, ``uavbls.training.plateau.plateau_reached``) and the frame cap are those of the study's
 ``ppo`` run of the same seed, composed by the study's own code. Every budget counts frames, so the
 record does not depend on the machine or its load. SB3 keeps its defaults
 (``PPO("MlpPolicy", make_vec_env(n_envs=8))``: 2048-step rollouts, 10 epochs of 64, one CPU
@@ -52,7 +52,6 @@ import torch
 
 from uavbls.envs import UavBlsEnv
 from uavbls.policies.scoring import evaluate, reference_summaries
-from uavbls.report.stats import plateau_reached
 from uavbls.study.external import VARIANT, Rules, study_rules
 from uavbls.study.golden import baseline_fingerprint
 from uavbls.study.plan import compose_fig2, store_folder, typed_env
@@ -65,6 +64,7 @@ from uavbls.study.store import (
     training_commit,
     write_record,
 )
+from uavbls.training.plateau import plateau_reached
 from uavbls.training.sb3 import N_ENVS, Clock, missing_sb3_message, sb3_eval_policy, sb3_model
 
 log = logging.getLogger("sb3_reference")

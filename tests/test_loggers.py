@@ -169,7 +169,7 @@ def test_logger_csv_through_the_cli_logs_what_metrics_jsonl_holds(tmp_path):
 
 
 def test_the_training_curve_draws_the_reference_levels_and_short_step_ticks():
-    from uavbls.report.plots import short_count, training_curve_figure
+    from uavbls.training.plots import short_count, training_curve_figure
 
     assert [short_count(v) for v in (512, 50_000, 150_000, 1_500_000, 409_600)] == [
         "512",

@@ -96,7 +96,7 @@ def test_bad_confidence_is_refused():
 
 
 def test_plateau_is_a_rise_between_the_last_two_windows_below_the_tolerance():
-    from uavbls.report.stats import plateau_reached
+    from uavbls.training.plateau import plateau_reached
 
     rising = [0, 10, 20, 30, 40, 50]  # windows of 3: means 10 and 40, a rise of 30
     assert not plateau_reached(rising, window=3, tolerance=30)

@@ -30,9 +30,9 @@ from uavbls.config.schemas import register_configs
 from uavbls.config.validation import ConfigError, first_line
 from uavbls.models.networks import sensor_count_dependence
 from uavbls.policies.scoring import evaluate, format_summary, reference_summaries, reward_upper_bound, run_summary
-from uavbls.report.plots import plot_trajectory
 from uavbls.training.builders import load_run_config, make_agent, make_env, resolve_choices, resolve_device
 from uavbls.training.checkpoint import CheckpointError, load_checkpoint, manifest_path
+from uavbls.training.plots import plot_trajectory
 
 register_configs()
 

@@ -218,7 +218,7 @@ class TrainConfig:
     # Stop after this many seconds of training (evaluation time excluded) at the next batch, then
     # checkpoint, evaluate and report as at the end; resume= continues toward total_frames.
     max_wall_s: float | None = None
-    # Stop once the evaluation reward has flattened (uavbls.report.stats.plateau_reached): the mean of the
+    # Stop once the evaluation reward has flattened (uavbls.training.plateau.plateau_reached): the mean of the
     # last plateau_window evaluations exceeds the mean of the plateau_window before them by less
     # than plateau_tolerance (reward units), and their standard deviation is below it too.
     # null: never; train to total_frames or max_wall_s.

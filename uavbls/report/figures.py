@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 
 from uavbls.report.analysis import PANELS, Policy
-from uavbls.report.plots import plot_trajectory
 from uavbls.study.config import Fig2Config, budget
+from uavbls.training.plots import plot_trajectory
 
 
 def plot_figures(
@@ -23,7 +23,7 @@ def plot_figures(
 ) -> list[Path]:
     """Fig. 2 and its panels, the aggregates and the plateaus; ``pending``: the study's runs not in
     the store yet, which a figure drawn part-way says in its title."""
-    import matplotlib  # on first use, as uavbls.report.plots: a report without figures never pays its import
+    import matplotlib  # on first use, as uavbls.training.plots: a report without figures never pays its import
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

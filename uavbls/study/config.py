@@ -75,7 +75,7 @@ class Fig2Config:
     )  # a learner's own frame cap, by variant (else total_frames)
     observation: str = "paper"  # env.observation of every run: the paper's state, or rich (the Markov one)
     # train.plateau_window / plateau_tolerance of every run: stop once the held-out evaluation reward,
-    # taken every train.eval_every_frames, has flattened (uavbls.report.stats.plateau_reached); null: train
+    # taken every train.eval_every_frames, has flattened (uavbls.training.plateau.plateau_reached); null: train
     # to the frame cap. Both count frames, never seconds, so a result does not depend on the machine.
     plateau_window: int | None = None
     plateau_tolerance: float = 10.0

@@ -44,7 +44,7 @@ from uavbls.config.validation import ConfigError
 from uavbls.evaluate import evaluate_run
 from uavbls.study.golden import platform_info
 from uavbls.study.launch import multirun, output_to
-from uavbls.study.store import current_or_make, eval_curve, read_record, run_folder_name, run_key, stale_reason
+from uavbls.study.store import current_or_make, eval_curve, run_folder_name, run_key
 from uavbls.training.builders import load_run_config
 from uavbls.training.checkpoint import CheckpointError, drop_replay, has_checkpoint
 from uavbls.training.loggers import read_metrics
@@ -129,9 +129,8 @@ def train_or_reuse(plan: dict[str, Any], name: str) -> dict[str, Any]:
     # another process holds, instead of resuming a folder that is being written.
     # A current record needs no lock (and no work folder); training does, and its record is
     # looked at again once the lock is held, in case the holder has just finished it.
-    if stale_reason(read_record(record_path), key=key, golden=golden) is None:
-        record, trained = current_or_make(record_path, key=key, golden=golden, make=None, name=name)
-    else:
+    record, trained = current_or_make(record_path, key=key, golden=golden, make=None, name=name)
+    if record is None:
         (work / "locks").mkdir(parents=True, exist_ok=True)  # beside runs/, whose folders are all runs
         lock = FileLock(work / "locks" / f"{folder}.lock")
         try:

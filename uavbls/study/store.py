@@ -191,7 +191,7 @@ def current_or_make(
         return None, False
     log.info("%s: %s (%s)", name, making, reason)
     made = make()
-    record = {**made, "key": key, "golden": golden, "commit": made.get("commit", code_commit())}
+    record = {**made, "key": key, "golden": golden, "commit": made["commit"] if "commit" in made else code_commit()}
     write_record(path, record)
     return record, True
 

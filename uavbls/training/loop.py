@@ -28,8 +28,6 @@ from uavbls.config.schemas import register_configs
 from uavbls.config.validation import ConfigError, first_line
 from uavbls.envs import unwrap
 from uavbls.policies.scoring import evaluate, format_summary, reference_summaries, reward_upper_bound, run_summary
-from uavbls.report.plots import plot_training_curve, plot_trajectory
-from uavbls.report.stats import plateau_reached
 from uavbls.training.builders import (
     Choices,
     check_memory,
@@ -52,6 +50,8 @@ from uavbls.training.checkpoint import (
 )
 from uavbls.training.hooks import TrainingHook
 from uavbls.training.loggers import RunLogger, read_metrics, truncate_metrics
+from uavbls.training.plateau import plateau_reached
+from uavbls.training.plots import plot_training_curve, plot_trajectory
 from uavbls.training.warmup import demonstrate
 
 register_configs()

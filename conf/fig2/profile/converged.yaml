@@ -5,7 +5,7 @@
 # evaluated with the non-learning policies on the same 32 held-out episodes. Every budget counts
 # frames, never seconds: the same run gives the same numbers on any machine and under any load.
 #
-# Plateau criterion (uavbls.report.stats.plateau_reached, every run's own evaluations on its 16 held-out
+# Plateau criterion (uavbls.training.plateau.plateau_reached, every run's own evaluations on its 16 held-out
 # episodes, taken every algo_overrides' eval_every_frames): the mean of the last 5 evaluations exceeds
 # the mean of the 5 before them by less than 10 reward units (3 % of the Tour–random gap of ≈ 330),
 # and the last 5 lie within a standard deviation of 10 (a curve that swings is not flat on average).
