@@ -36,6 +36,11 @@ CANDIDATES: dict[str, list[str]] = {
     # four times the gradient steps on batches an eighth the size (the same samples per transition)
     "batch128": ["algo.batch_size=128", "algo.utd_ratio=0.03125"],
     "tau_alpha_small_batch": ["algo.tau=0.05", "algo.lr_alpha=3e-3", "algo.batch_size=256", "algo.utd_ratio=0.015625"],
+    # on today's defaults (batches of 256 x 16): the learning rates CrossQ and BRO use, 3x SAC's
+    "lr_1e-3": ["algo.lr_actor=1e-3", "algo.lr_critic=1e-3"],
+    # the Performer reads one token per sensor (plus the UAV's) instead of 4 stacked frames: an
+    # observation that shows each sensor, edge ones included, as its own token
+    "sensor_tokens": ["model.tokens=sensors"],
     "all": [
         "algo.tau=0.05",
         "algo.lr_alpha=3e-3",
