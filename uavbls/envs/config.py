@@ -16,7 +16,17 @@ from dataclasses import dataclass, field
 from uavbls.config.validation import Choice, ConfigError, convert_choices, require, require_positive
 from uavbls.envs import physics
 
-__all__ = ["Access", "ConfigError", "EnvConfig", "Fading", "FairnessOver", "Layout", "Observation"]
+__all__ = [
+    "Access",
+    "ConfigError",
+    "EnvConfig",
+    "Fading",
+    "FairnessOver",
+    "FleetConfig",
+    "FleetReward",
+    "Layout",
+    "Observation",
+]
 
 
 class Access(Choice):
@@ -46,6 +56,13 @@ class Layout(Choice):
 
     fixed = "fixed"
     resample = "resample"
+
+
+class FleetReward(Choice):
+    """``env.fleet.reward``: what each UAV of a fleet is rewarded with."""
+
+    team = "team"
+    individual = "individual"
 
 
 class Observation(Choice):
@@ -335,6 +352,40 @@ class RewardConfig:
 
 
 @dataclass
+class FleetConfig:
+    """A fleet of ``env.n_uavs`` UAVs over the same sensors (docs/fleet.md); with one UAV none of
+    these fields has any effect."""
+
+    # [[x, y], ...] one start per UAV [m]; None: the paper's start (env.area.start_*) turned by
+    # k · 360°/K about the area's centre for UAV k, so UAV 0 starts where the single UAV does.
+    start_positions_m: list[list[float]] | None = None
+    # Two UAVs closer than this (horizontally; they fly at one altitude) collide: each is
+    # penalised by collision_penalty in that slot. Penalised, not prevented, so that an action's
+    # effect on the position stays the single UAV's (a clipped move), and the learners see the cost.
+    min_separation_m: float = 10.0
+    collision_penalty: float = -1.0  # r^C per UAV per slot in a collision (the size of r^P)
+    # "team": every UAV gets the fleet's reward (the paper's terms over the fleet: data and fairness
+    # over all sensors, energy summed over the UAVs); "individual": UAV k gets −α E_k/E_ref +
+    # β D_k/D_ref + γ F + its own penalties, D_k the bits it collected.
+    reward: FleetReward = FleetReward.team
+
+    def __post_init__(self) -> None:
+        convert_choices(self, "env.fleet")
+        require(
+            math.isfinite(self.min_separation_m) and self.min_separation_m >= 0,
+            "env.fleet.min_separation_m",
+            self.min_separation_m,
+            "must be a finite number >= 0",
+        )
+        require(
+            self.collision_penalty <= 0,
+            "env.fleet.collision_penalty",
+            self.collision_penalty,
+            "must be <= 0 (a penalty)",
+        )
+
+
+@dataclass
 class EnvConfig:
     """The UAV–BLS scenario: every parameter of the simulator."""
 
@@ -352,6 +403,8 @@ class EnvConfig:
     # flags) omits what the reward's fairness term is computed from, so it is not Markov, and with
     # "rich" SAC-PP, PPO and TD3 learned far more in the same time (docs/algorithms.md).
     observation: Observation = Observation.rich
+    n_uavs: int = 1  # K, UAVs flying over the same sensors (docs/fleet.md); 1 = the paper's system
+    fleet: FleetConfig = field(default_factory=FleetConfig)
     area: AreaConfig = field(default_factory=AreaConfig)
     uav: UavConfig = field(default_factory=UavConfig)
     wpt: WptConfig = field(default_factory=WptConfig)
@@ -374,6 +427,17 @@ class EnvConfig:
             )
             inside = all(0 <= x <= self.area.size_x_m and 0 <= y <= self.area.size_y_m for x, y in positions)
             require(inside, "env.sensor_positions_m", positions, "every sensor must lie inside the area")
+        require(self.n_uavs >= 1, "env.n_uavs", self.n_uavs, "must be an integer >= 1")
+        starts = self.fleet.start_positions_m
+        if starts is not None:
+            require(
+                len(starts) == self.n_uavs and all(len(p) == 2 for p in starts),
+                "env.fleet.start_positions_m",
+                starts,
+                f"must be a list of env.n_uavs={self.n_uavs} [x, y] pairs",
+            )
+            inside = all(0 <= x <= self.area.size_x_m and 0 <= y <= self.area.size_y_m for x, y in starts)
+            require(inside, "env.fleet.start_positions_m", starts, "every UAV must start inside the area")
         coverage = self.coverage_m
         require(
             coverage > self.area.altitude_m,

@@ -272,3 +272,32 @@ def normalised_reward(
         + gamma * fairness
         + out_of_area_penalty * out_of_area
     )
+
+
+# ------------------------------------------------------------------ a fleet of K UAVs (docs/fleet.md)
+# Tensors carry the UAVs on the second-to-last dim: (..., K, N) for a UAV–sensor quantity.
+
+
+def combined_received_power_W(received_W: Tensor, in_range: Tensor) -> Tensor:
+    """RF power at each sensor from all UAVs within D_max, carriers added incoherently,
+    P^r_i = Σ_k 1[d_ik ≤ D_max] P^r_ik (docs/fleet.md, eq. F1); (..., K, N) → (..., N) [W]."""
+    return (received_W * in_range).sum(dim=-2)
+
+
+def strongest_association(channel_gain: Tensor, in_range: Tensor) -> Tensor:
+    """Each sensor uploads to the UAV in range with the largest |h_ik|² this slot (the lowest index
+    on a tie), a_ik ∈ {0, 1} (docs/fleet.md, eq. F2); (..., K, N) → bool (..., K, N)."""
+    masked = torch.where(in_range, channel_gain, torch.full_like(channel_gain, -1.0))
+    best = masked.argmax(dim=-2, keepdim=True)
+    chosen = torch.zeros_like(in_range).scatter_(-2, best, True)
+    return chosen & in_range
+
+
+def collisions(uav_xy_m: Tensor, min_separation_m: float) -> Tensor:
+    """UAV k collides when another UAV is closer than d_min horizontally (one altitude),
+    c_k = 1[min_{j≠k} ‖c_k − c_j‖ < d_min] (docs/fleet.md, eq. F3); (..., K, 2) → bool (..., K)."""
+    offset_m = uav_xy_m.unsqueeze(-2) - uav_xy_m.unsqueeze(-3)  # (..., K, K, 2)
+    gap_m = torch.linalg.vector_norm(offset_m, dim=-1)
+    k = uav_xy_m.shape[-2]
+    others = ~torch.eye(k, dtype=torch.bool, device=uav_xy_m.device)
+    return ((gap_m < min_separation_m) & others).any(dim=-1)

@@ -33,10 +33,14 @@ METRIC_KEYS = (*SCALAR_METRICS, *PER_SENSOR_METRICS, "uav_position")
 
 @dataclass(frozen=True)
 class ObservationLayout:
-    """Where each part of the flat ``observation`` vector lies (all entries normalised to [0, 1])."""
+    """Where each part of the flat ``observation`` vector lies (all entries normalised to [0, 1]).
+
+    In a fleet (``n_uavs`` > 1, :class:`~uavbls.envs.fleet.FleetEnv`) this is one UAV's
+    observation: ``uav`` is its own position, and the other UAVs' positions follow the rest."""
 
     n_sensors: int
     rich: bool
+    n_uavs: int = 1
 
     @property
     def uav(self) -> slice:
@@ -67,8 +71,13 @@ class ObservationLayout:
         return slice(start, start + 1)
 
     @property
+    def others(self) -> slice:  # fleet only: the other UAVs' positions, x, y each, in cyclic order after this one
+        start = 2 + 3 * self.n_sensors + (2 * self.n_sensors + 1 if self.rich else 0)
+        return slice(start, start + 2 * (self.n_uavs - 1))
+
+    @property
     def size(self) -> int:
-        return 2 + 3 * self.n_sensors + (2 * self.n_sensors + 1 if self.rich else 0)
+        return self.others.stop
 
     @property
     def per_sensor_features(self) -> int:

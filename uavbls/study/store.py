@@ -51,6 +51,8 @@ NON_DEFINING = (
 NEUTRAL_DEFAULTS: dict[str, Any] = {
     "algo.warmup_policy": "random",
     "algo.warmup_noise_std": 0.3,
+    "env.n_uavs": 1,
+    "env.fleet": {"start_positions_m": None, "min_separation_m": 10.0, "collision_penalty": -1.0, "reward": "team"},
 }
 
 

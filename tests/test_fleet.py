@@ -1,0 +1,205 @@
+"""The fleet simulator (uavbls.envs.fleet): K = 1 is the single-UAV env bit for bit, TorchRL's
+multi-agent specs hold, and each fleet rule matches a computation written here from docs/fleet.md."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from uavbls.envs import physics
+from uavbls.envs.config import ChannelConfig, ConfigError, EnvConfig, FleetConfig
+from uavbls.envs.fleet import FleetEnv, start_positions_m
+from uavbls.envs.uav_bls import UavBlsEnv
+
+
+def random_actions(steps: int, batch: int, k: int, seed: int = 0) -> list[torch.Tensor]:
+    generator = torch.Generator().manual_seed(seed)
+    return [torch.rand(batch, k, 3, generator=generator) * 2.4 - 1.2 for _ in range(steps)]  # some outside [-1, 1]
+
+
+@pytest.mark.parametrize("observation", ["rich", "paper"])
+@pytest.mark.parametrize("access", ["ofdma", "tdma", "noma"])
+@pytest.mark.parametrize("fading", ["expected", "sampled"])
+def test_one_uav_fleet_is_the_single_uav_env_bit_for_bit(observation, access, fading):
+    config = EnvConfig(observation=observation, layout="resample", channel=ChannelConfig(access=access, fading=fading))
+    single, fleet = UavBlsEnv(config, batch_size=5, seed=7), FleetEnv(config, batch_size=5, seed=7)
+    td_single, td_fleet = single.reset(), fleet.reset()
+    assert torch.equal(td_single["observation"], td_fleet["agents", "observation"][:, 0])
+    for action in random_actions(80, 5, 1):
+        td_single = single.step(td_single.set("action", action[:, 0]))["next"]
+        td_fleet = fleet.step(td_fleet.set(("agents", "action"), action))["next"]
+        assert torch.equal(td_single["observation"], td_fleet["agents", "observation"][:, 0])
+        assert torch.equal(td_single["reward"], td_fleet["agents", "reward"][:, 0])
+        assert torch.equal(td_single["uav_position"], td_fleet["uav_position"][:, 0])
+        for key in td_single.keys():
+            if key not in ("observation", "reward", "uav_position"):
+                assert torch.equal(td_single[key], td_fleet[key]), key
+
+
+@pytest.mark.parametrize("k", [1, 2, 4])
+def test_multi_agent_specs(k):
+    env = FleetEnv(EnvConfig(n_uavs=k, n_sensors=6, horizon_slots=5), batch_size=3, seed=0)
+    check_env_specs(env)
+    assert env.group_map == {"agents": [f"uav_{i}" for i in range(k)]}
+    assert env.action_keys == [("agents", "action")] and env.reward_keys == [("agents", "reward")]
+    rollout = env.rollout(5)
+    assert rollout["agents", "observation"].shape == (3, 5, k, env.layout.size)
+    assert env.layout.size == 2 + 5 * 6 + 1 + 2 * (k - 1)
+    assert rollout["next", "done"][:, -1].all() and not rollout["next", "done"][:, :-1].any()
+
+
+def test_default_starts_turn_the_paper_start_about_the_centre():
+    # 400 m square, paper start (100, 100): the four corners' quarter points in turn
+    starts = start_positions_m(EnvConfig(n_uavs=4))
+    np.testing.assert_allclose(starts, [[100, 100], [300, 100], [300, 300], [100, 300]], atol=1e-9)
+    assert start_positions_m(EnvConfig(n_uavs=1)) == [[100.0, 100.0]]
+    explicit = EnvConfig(n_uavs=2, fleet=FleetConfig(start_positions_m=[[0, 0], [400, 400]]))
+    env = FleetEnv(explicit, batch_size=2)
+    assert env.reset()["uav_position"].tolist() == [[[0.0, 0.0], [400.0, 400.0]]] * 2
+
+
+def numpy_harvested_W(received_W: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """Eq. 2 written out: zero below P_min, η(P) P with η a polynomial in dBm, saturated at P_max."""
+    wpt = config.wpt
+    clipped = np.minimum(received_W, wpt.saturation_W)
+    dbm = 10 * np.log10(np.maximum(clipped, 1e-30) * 1e3)
+    eta = sum(c * dbm**i for i, c in enumerate(wpt.efficiency_poly_dBm))
+    return np.where(received_W >= wpt.sensitivity_W, eta * clipped, 0.0)
+
+
+def test_rectifier_sees_the_sum_of_both_uavs_power():
+    config = EnvConfig(
+        n_uavs=2,
+        n_sensors=3,
+        sensor_positions_m=[[150.0, 200.0], [170.0, 200.0], [390.0, 390.0]],
+        fleet=FleetConfig(start_positions_m=[[130.0, 200.0], [190.0, 200.0]]),
+    )
+    env = FleetEnv(config, batch_size=1, seed=0)
+    td = env.reset()
+    power = torch.tensor([[[0.0, 0.0, 1.0], [0.0, 0.0, 0.2]]])  # hover; two transmit powers
+    out = env.step(td.set(("agents", "action"), power))["next"]
+    uav = config.uav
+    tx = uav.tx_power_min_W + np.array([2.0, 1.2]) / 2 * (uav.tx_power_max_W - uav.tx_power_min_W)
+    uavs = np.array([[130.0, 200.0], [190.0, 200.0]])
+    sensors = np.array(config.sensor_positions_m)
+    dist = np.sqrt(((sensors[None] - uavs[:, None]) ** 2).sum(-1) + config.area.altitude_m**2)  # [K, N]
+    wpt = config.wpt
+    gains = 10 ** ((wpt.gain_tx_dBi + wpt.gain_rx_dBi) / 10)
+    received = tx[:, None] * gains * wpt.wavelength_m**2 / ((4 * math.pi) ** 2 * dist**wpt.path_loss_exponent)
+    total = (received * (dist <= config.coverage_m)).sum(0)
+    expected = numpy_harvested_W(total, config)
+    assert expected[0] > 0 and expected[2] == 0.0  # the far sensor is out of both UAVs' range
+    np.testing.assert_allclose(out["harvested_power_W"][0].numpy(), expected, rtol=1e-5)
+    # the rectifier is non-linear: the sum's output is not the sum of each UAV's output
+    separate = numpy_harvested_W(received[0], config) + numpy_harvested_W(received[1], config)
+    assert not np.allclose(separate[:2], expected[:2], rtol=1e-3)
+
+
+def test_each_sensor_uploads_to_its_strongest_uav_only():
+    gain = torch.tensor([[[3.0, 1.0, 5.0, 2.0], [2.0, 4.0, 5.0, 9.0]]])
+    in_range = torch.tensor([[[True, True, True, True], [True, True, True, False]]])
+    chosen = physics.strongest_association(gain, in_range)
+    # sensor 0: UAV 0 (3 > 2); 1: UAV 1; 2: a tie goes to the lower index; 3: UAV 1 is out of range
+    assert chosen.tolist() == [[[True, False, True, True], [False, True, False, False]]]
+    nobody = physics.strongest_association(gain, torch.zeros_like(in_range))
+    assert not nobody.any()
+
+
+def test_collisions_flag_both_uavs_closer_than_the_separation():
+    xy = torch.tensor([[[0.0, 0.0], [6.0, 8.0], [100.0, 100.0]]])  # 10 m apart, and a third far away
+    assert physics.collisions(xy, 10.5).tolist() == [[True, True, False]]
+    assert physics.collisions(xy, 10.0).tolist() == [[False, False, False]]  # strictly closer
+
+
+def fleet_of_two(reward: str, **fleet) -> tuple[FleetEnv, EnvConfig]:
+    config = EnvConfig(
+        n_uavs=2,
+        n_sensors=4,
+        sensor_positions_m=[[60.0, 60.0], [80.0, 60.0], [340.0, 340.0], [320.0, 340.0]],
+        fleet=FleetConfig(start_positions_m=[[70.0, 60.0], [330.0, 340.0]], reward=reward, **fleet),
+    )
+    return FleetEnv(config, batch_size=2, seed=1), config
+
+
+def run(env: FleetEnv, steps: int, action: torch.Tensor) -> list:
+    td, outs = env.reset(), []
+    for _ in range(steps):
+        td = env.step(td.set(("agents", "action"), action.expand(2, 2, 3)))["next"]
+        outs.append(td)
+    return outs
+
+
+def test_team_reward_is_the_papers_terms_over_the_fleet():
+    env, config = fleet_of_two("team")
+    hover_full = torch.tensor([0.0, 0.0, 1.0])
+    for out in run(env, 30, hover_full):
+        rw = config.reward
+        expected = (
+            -rw.alpha * out["agents", "energy_J"].sum(-1) / config.energy_ref_J
+            + rw.beta * out["data_bits"] / rw.data_ref_bits
+            + rw.gamma * out["fairness"]
+        )
+        torch.testing.assert_close(out["agents", "reward"][..., 0], expected.unsqueeze(-1).expand(2, 2))
+        # each UAV collects only from the sensors under it; the fleet's data is their sum
+        torch.testing.assert_close(out["agents", "data_bits"].sum(-1), out["data_bits"])
+        assert torch.equal(out["energy_J"], out["agents", "energy_J"].sum(-1))
+    assert (out["collected_bits"] > 0).any()
+
+
+def test_individual_rewards_count_each_uavs_own_data_and_energy():
+    env, config = fleet_of_two("individual")
+    for out in run(env, 30, torch.tensor([0.0, 0.0, 1.0])):
+        rw = config.reward
+        expected = (
+            -rw.alpha * out["agents", "energy_J"] / config.energy_ref_J
+            + rw.beta * out["agents", "data_bits"] / rw.data_ref_bits
+            + rw.gamma * out["fairness"].unsqueeze(-1)
+        )
+        torch.testing.assert_close(out["agents", "reward"][..., 0], expected)
+
+
+def test_a_collision_costs_each_uav_its_penalty():
+    env, _ = fleet_of_two("team", min_separation_m=1000.0, collision_penalty=-2.5)
+    out = run(env, 1, torch.tensor([0.0, 0.0, -1.0]))[0]
+    assert out["agents", "collision"].tolist() == [[1.0, 1.0]] * 2 and out["collisions"].tolist() == [2.0, 2.0]
+    calm, _ = fleet_of_two("team", min_separation_m=1000.0, collision_penalty=0.0)
+    calm_out = run(calm, 1, torch.tensor([0.0, 0.0, -1.0]))[0]
+    torch.testing.assert_close(out["agents", "reward"], calm_out["agents", "reward"] - 5.0)
+
+
+def test_save_and_load_state_replays_the_fleet():
+    env = FleetEnv(EnvConfig(n_uavs=3, channel=ChannelConfig(fading="sampled")), batch_size=4, seed=2)
+    td = env.reset()
+    actions = random_actions(20, 4, 3, seed=5)
+    for action in actions[:5]:
+        td = env.step(td.set(("agents", "action"), action))["next"]
+    state = env.save_state()
+    first = [env.step(td.clone().set(("agents", "action"), a))["next"] for a in actions[5:8]]
+    env.load_state(state)
+    second = [env.step(td.clone().set(("agents", "action"), a))["next"] for a in actions[5:8]]
+    for a, b in zip(first, second, strict=True):
+        assert torch.equal(a["agents", "reward"], b["agents", "reward"])
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"n_uavs": 0}, "env.n_uavs"),
+        ({"n_uavs": 2, "fleet": FleetConfig(start_positions_m=[[0.0, 0.0]])}, "env.fleet.start_positions_m"),
+        ({"n_uavs": 1, "fleet": FleetConfig(start_positions_m=[[900.0, 0.0]])}, "env.fleet.start_positions_m"),
+    ],
+)
+def test_bad_fleet_config_names_the_field(overrides, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        EnvConfig(**overrides)
+
+
+def test_bad_fleet_settings_name_the_field():
+    with pytest.raises(ConfigError, match=r"env\.fleet\.collision_penalty"):
+        FleetConfig(collision_penalty=1.0)
+    with pytest.raises(ConfigError, match=r"env\.fleet\.min_separation_m"):
+        FleetConfig(min_separation_m=-1.0)
