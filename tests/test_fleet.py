@@ -203,3 +203,75 @@ def test_bad_fleet_settings_name_the_field():
         FleetConfig(collision_penalty=1.0)
     with pytest.raises(ConfigError, match=r"env\.fleet\.min_separation_m"):
         FleetConfig(min_separation_m=-1.0)
+
+
+# ------------------------------------------------------------------ fleet baselines
+
+
+def test_one_uav_fleet_baselines_fly_the_single_baselines_exactly():
+    from uavbls.policies.fleet import make_fleet_baseline
+    from uavbls.policies.registry import make_baseline
+    from uavbls.policies.scoring import rollout
+
+    config = EnvConfig(n_sensors=8, horizon_slots=60, layout="resample")
+    single, fleet = UavBlsEnv(config, batch_size=3), FleetEnv(config, batch_size=3)
+    for name, kwargs in (("tour", {}), ("greedy", {"power": "full"})):
+        one = rollout(single, make_baseline(name, single, **kwargs), seed=11)
+        many = rollout(fleet, make_fleet_baseline(name, fleet), seed=11)
+        assert torch.equal(one["action"], many["agents", "action"][:, :, 0]), name
+        assert torch.equal(one["next", "reward"], many["next", "agents", "reward"][:, :, 0]), name
+
+
+def test_balanced_partition_gives_every_sensor_to_one_uav():
+    from uavbls.policies.fleet import balanced_partition
+
+    rng = np.random.default_rng(0)
+    for n, k in ((20, 3), (7, 4), (3, 5)):
+        points = rng.uniform(0, 400, size=(n, 2))
+        starts = np.array(start_positions_m(EnvConfig(n_uavs=k)))
+        groups = balanced_partition(points, starts, np.array([200.0, 200.0]))
+        assert sorted(i for g in groups for i in g) == list(range(n))
+        assert max(map(len, groups)) - min(map(len, groups)) <= 1
+
+
+def test_split_tour_uavs_visit_disjoint_sensors_and_claimed_greedy_never_shares_a_target():
+    from uavbls.policies.fleet import make_fleet_baseline
+    from uavbls.policies.scoring import rollout
+
+    config = EnvConfig(n_sensors=12, n_uavs=3, horizon_slots=120)
+    env = FleetEnv(config, batch_size=2)
+    trajectory = rollout(env, make_fleet_baseline("tour", env), seed=3)
+    sensors = env.sensor_xy_m[0]
+    visited = [set() for _ in range(3)]
+    for t in range(120):
+        for k in range(3):
+            here = torch.linalg.vector_norm(sensors - trajectory["next", "uav_position"][0, t, k], dim=-1) < 0.5
+            visited[k] |= set(torch.nonzero(here).flatten().tolist())
+    assert all(visited) and not (visited[0] & visited[1] or visited[0] & visited[2] or visited[1] & visited[2])
+    greedy = make_fleet_baseline("greedy", env)
+    td = env.reset()
+    for _ in range(40):
+        td = greedy(td)
+        positions = env.uav_xy_m.clone()
+        td = env.step(td)["next"]
+        # the UAVs head for distinct sensors: no two end a move on the same one
+        arrived = [torch.linalg.vector_norm(sensors - env.uav_xy_m[0, k], dim=-1).argmin() for k in range(3)]
+        on_sensor = [
+            bool(torch.linalg.vector_norm(sensors[i] - env.uav_xy_m[0, k]) < 0.5) for k, i in enumerate(arrived)
+        ]
+        hovering = [bool(torch.equal(positions[0, k], env.uav_xy_m[0, k])) for k in range(3)]
+        targets = [int(i) for i, on, still in zip(arrived, on_sensor, hovering, strict=True) if on and not still]
+        assert len(targets) == len(set(targets))
+
+
+def test_the_bound_of_a_fleet_charges_every_uav_its_least_energy():
+    from uavbls.policies.scoring import reward_upper_bound
+
+    generated = torch.tensor([4e8])
+    one, three = reward_upper_bound(EnvConfig(), generated), reward_upper_bound(EnvConfig(n_uavs=3), generated)
+    # the same data and fairness; two more UAVs' least energy a slot, over the episode
+    config = EnvConfig()
+    speeds = np.linspace(0, math.hypot(config.uav.max_move_x_m, config.uav.max_move_y_m), 100_001)
+    least = min(float(physics.rotary_wing_power_W(torch.tensor(speeds), **config.uav.propulsion_kwargs()).min()), 1e9)
+    per_uav = (least + config.uav.tx_power_min_W) * config.slot_s / config.energy_ref_J * config.horizon_slots
+    np.testing.assert_allclose(float(one - three), 2 * per_uav, rtol=1e-6)

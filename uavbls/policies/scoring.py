@@ -39,12 +39,20 @@ def rollout(env: EnvBase, policy, *, seed: int) -> TensorDictBase:
         return env.rollout(horizon, policy=policy, break_when_any_done=False)
 
 
+def slot_reward(step: TensorDictBase) -> torch.Tensor:
+    """Each slot's reward, [..., T]: the env's ``reward``, or for a fleet the mean of its UAVs'
+    ``("agents", "reward")`` (with ``env.fleet.reward=team`` every UAV's, the fleet's eq. 11)."""
+    if "agents" in step.keys():
+        return step["agents", "reward"].squeeze(-1).mean(dim=-1)
+    return step["reward"].squeeze(-1)
+
+
 def episode_metrics(trajectory: TensorDictBase) -> dict[str, torch.Tensor]:
     """Per-episode values (shape [episodes]) of every metric in :data:`EPISODE_METRICS`."""
     nxt = trajectory["next"]
     out = {}
     for key, reduction in EPISODE_METRICS.items():
-        values = nxt["reward"].squeeze(-1) if key == "episode_reward" else nxt[key]
+        values = slot_reward(nxt) if key == "episode_reward" else nxt[key]
         out[key] = values.sum(-1) if reduction == "sum" else values[..., -1]
     return out
 
@@ -105,7 +113,8 @@ def reference_summaries(env: EnvBase, *, seed: int, planner: bool = False) -> di
 def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:
     """An upper bound of each episode's reward (docs/model.md, "How good can a policy be?"):
     every generated bit collected, fairness 1 in every slot, propulsion at the speed of least
-    power within the move limits and the least transmit power P_min^U, no penalty [dimensionless].
+    power within the move limits and the least transmit power P_min^U, for each of the
+    ``env.n_uavs`` UAVs, no penalty [dimensionless].
     ``generated_bits``: the episodes' generated data (episodes,) [bit]."""
 
     uav, rw, slots = config.uav, config.reward, config.horizon_slots
@@ -116,7 +125,8 @@ def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:
         physics.charging_energy_J(torch.tensor(uav.tx_power_min_W, dtype=torch.float64), config.slot_s),
         physics.propulsion_energy_J(torch.tensor(least_power_W, dtype=torch.float64), config.slot_s),
     )
-    per_slot = -rw.alpha * float(slot_energy_J) / config.energy_ref_J + rw.gamma * 1.0
+    # a fleet (env.n_uavs = K): K UAVs each at least that energy; data and fairness are the fleet's
+    per_slot = -rw.alpha * config.n_uavs * float(slot_energy_J) / config.energy_ref_J + rw.gamma * 1.0
     return slots * per_slot + rw.beta * generated_bits.double() / rw.data_ref_bits
 
 
