@@ -1,29 +1,41 @@
 """Screen training recipes on tuning episodes that no reported number uses:
-``python -m experiments.recipe_screen [--candidates baseline tau_alpha ...] [--seeds 0 1] [--jobs 2]``.
+``python -m experiments.recipe_screen [candidates=[baseline,tau_alpha]] [seeds=[0,1]] [jobs=2]``
+(config: ``conf/recipe_screen/recipe_screen.yaml``, every field documented in
+``uavbls.study.config.RecipeScreenConfig``; ``candidates`` are names of ``CANDIDATES`` below, all of
+them by default).
 
 Each candidate is the README's main command (``python -m uavbls.train``: SAC-PP, the parallel
-regime, the rich state, ``--frames`` frames) with a few overrides, trained on every ``--seeds``
+regime, the rich state, ``frames`` frames) with a few overrides, trained on every ``seeds``
 seed in its own process (``uavbls.study.launch``: joblib lanes, one torch thread each) and scored
-by the run's own final evaluation on ``--episodes`` *tuning* episodes (seed + ``TUNING_OFFSET``),
+by the run's own final evaluation on ``episodes`` *tuning* episodes (seed + ``TUNING_OFFSET``),
 next to the Tour and Greedy on the same episodes. The README's 8 held-out episodes (seed
 1 000 003) and the studies' (seed 20 250 702) are never touched, so a recipe picked here is
 reported on episodes it was not picked on. Budgets count frames, so no number depends on the
-machine's load; the seconds are information. Finished runs are kept (``--work-dir``) and skipped
-on a second call. Writes ``--out`` (JSON) and prints a table.
+machine's load; the seconds are information. Finished runs are kept (``work_dir``, run folders
+``runs/<candidate>_s<seed>``) and skipped on a second call. Writes ``out`` (JSON; candidates of
+earlier calls at the same ``frames`` and ``episodes`` stay in it) and prints a table.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 from pathlib import Path
 from typing import Any
 
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+from uavbls.conf import CONF_DIR
+
+from uavbls.config.schema import to_config
+from uavbls.config.schemas import register_configs
+from uavbls.config.validation import ConfigError, require
+from uavbls.study.config import RecipeScreenConfig
 from uavbls.study.launch import launch, write_call_plan
 from uavbls.training.benchmarking import machine_info, write_json
 
-REPO = Path(__file__).resolve().parents[1]
+register_configs()
 TUNING_OFFSET = 500_000  # eval seeds = seed + this: disjoint from training, README and study seeds
 CANDIDATES: dict[str, list[str]] = {
     "baseline": [],  # today's defaults
@@ -81,35 +93,45 @@ def summarise(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument("--frames", type=int, default=409_600)
-    parser.add_argument("--episodes", type=int, default=16)
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--work-dir", type=Path, default=REPO / "outputs" / "recipe_screen")
-    parser.add_argument("--out", type=Path, default=REPO / "experiments" / "results" / "recipe_screen.json")
-    args = parser.parse_args(argv)
+def arguments(cfg: DictConfig) -> RecipeScreenConfig:
+    """The typed arguments, every range and candidate name checked (:class:`ConfigError` names the field)."""
+    config = to_config(cfg, RecipeScreenConfig)
+    if config.candidates is None:
+        config.candidates = list(CANDIDATES)
+    unknown = [name for name in config.candidates if name not in CANDIDATES]
+    allowed = f"must be names of CANDIDATES ({', '.join(CANDIDATES)}), which {', '.join(map(repr, unknown))} is not"
+    require(not unknown, "candidates", config.candidates, allowed)
+    return config
+
+
+@hydra.main(config_path=str(CONF_DIR / "recipe_screen"), config_name="recipe_screen", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        args = arguments(cfg)
+    except ConfigError as error:
+        raise SystemExit(f"recipe_screen: {error}") from None
+    assert args.candidates is not None
+    work_dir, out = Path(args.work_dir).resolve(), Path(args.out)
+    typed = HydraConfig.get().overrides.task if HydraConfig.initialized() else []  # the command as typed
     jobs = {}
     for name in args.candidates:
         for seed in args.seeds:
-            run_dir = args.work_dir / "runs" / f"{name}_s{seed}"
+            run_dir = work_dir / "runs" / f"{name}_s{seed}"
             if not (run_dir / "eval_summary.json").exists():
                 overrides = run_args(CANDIDATES[name], seed, args.frames, args.episodes, run_dir)
                 jobs[f"{name}_s{seed}"] = {"module": "uavbls.train", "args": overrides}
     if jobs:
-        plan = write_call_plan(args.work_dir / "plan.json", args.work_dir, jobs)
+        plan = write_call_plan(work_dir / "plan.json", work_dir, jobs)
         launch(plan, list(jobs), jobs=args.jobs)
     results: dict[str, Any] = {}
     for name in args.candidates:
         # every seed of the candidate finished in the work folder, from this call or an earlier one
         finished = sorted(
             int(folder.name.rsplit("_s", 1)[1])
-            for folder in (args.work_dir / "runs").glob(f"{name}_s*")
+            for folder in (work_dir / "runs").glob(f"{name}_s*")
             if (folder / "eval_summary.json").exists() and folder.name.rsplit("_s", 1)[0] == name
         )
-        runs = {seed: summarise(args.work_dir / "runs" / f"{name}_s{seed}") for seed in finished}
+        runs = {seed: summarise(work_dir / "runs" / f"{name}_s{seed}") for seed in finished}
         rewards = [run["reward"] for run in runs.values()]
         results[name] = {
             "overrides": CANDIDATES[name],
@@ -121,18 +143,18 @@ def main(argv: list[str] | None = None) -> None:
         }
     record = {
         "about": __doc__.splitlines()[0],
-        "command": "python -m experiments.recipe_screen " + " ".join(argv or []),
+        "command": " ".join(["python -m experiments.recipe_screen", *typed]),
         "frames": args.frames,
         "episodes": args.episodes,
         "tuning_offset": TUNING_OFFSET,
         "machine": machine_info("cpu"),
         "candidates": results,
     }
-    if args.out.exists():  # candidates screened by earlier calls stay
-        earlier = json.loads(args.out.read_text())
+    if out.exists():  # candidates screened by earlier calls stay
+        earlier = json.loads(out.read_text())
         if (earlier.get("frames"), earlier.get("episodes")) == (args.frames, args.episodes):
             record["candidates"] = {**earlier.get("candidates", {}), **results}
-    write_json(args.out, record)
+    write_json(out, record)
     print(f"{'candidate':24s} {'mean':>8s} {'− Tour':>8s} {'above Tour':>11s}  per seed")
     for name, entry in record["candidates"].items():
         seeds = ", ".join(f"s{s} {r['reward']:+.1f} (Tour {r['tour']:+.1f})" for s, r in entry["runs"].items())

@@ -2,9 +2,15 @@
 and scored on that study's held-out episodes: the outside reference of [PLANNER] ("the best
 learner above SB3 PPO's plateau", docs/algorithms.md).
 
-``python -m experiments.sb3_reference profile=converged observation=rich [--seeds 0 1 2] [--work-dir DIR]``
-(the positional arguments are ``experiments.paper_fig2`` overrides: they name the study; the rules it is held
-to, and whether a record still stands, are ``uavbls.study.external``'s)
+``python -m experiments.sb3_reference "study=['profile=converged','observation=rich']" [seeds=[0,1,2]] [work_dir=DIR]``
+(config: ``conf/sb3_reference/sb3_reference.yaml``, every field documented in
+``uavbls.study.config.Sb3ReferenceConfig``). ``study`` lists the ``experiments.paper_fig2`` overrides
+that name the study, each a quoted string of a Hydra list (its ``=`` must be quoted), exactly as that
+study's command takes them: ``python -m experiments.paper_fig2 profile=converged observation=rich``
+is ``study=['profile=converged','observation=rich']`` here, and an override that holds a list keeps
+its own quotes inside (``study=['profile=tiny','train_overrides=["env.n_sensors=4"]']``). The rules
+the study is held to, and whether a record still stands, are ``uavbls.study.external``'s; a study
+that does not compose, or a bad value, is refused in one line naming the field.
 
 **The same rules as our PPO in that study.** The env config, the curve's evaluation episodes
 (``eval.episodes`` of ``seed + eval.seed_offset``), the evaluation cadence
@@ -23,9 +29,9 @@ the record format of ``uavbls.study.jobs`` (curve against frames and seconds, he
 study's ``eval_episodes`` of ``eval_seed``), and is reused while its key (env, SB3 settings and
 version, seed, budgets, episodes) matches. The study (``uavbls.study``) lists it as an *external*
 policy beside the learners (``external`` in ``conf/fig2/paper_fig2.yaml``); it never trains it. The
-model is saved in ``--work-dir``.
+model is saved in ``work_dir``.
 
-**Resume.** After each evaluation the run's whole state goes to ``--work-dir`` as
+**Resume.** After each evaluation the run's whole state goes to ``work_dir`` as
 ``sb3_ppo_s<seed>.resume.pt`` (policy and optimiser, SB3's counters and last observations, each
 env's simulator state, the torch and NumPy random streams, the curve so far), written in
 one atomic rename and loaded with ``torch.load(weights_only=True)``. A killed or stopped seed
@@ -39,7 +45,6 @@ Needs ``pip install -e ".[bench]"`` (Stable-Baselines3).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import logging
 import os
@@ -48,10 +53,19 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import hydra
 import torch
+from hydra.errors import HydraException
+from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
+from uavbls.conf import CONF_DIR
 
+from uavbls.config.schema import to_config
+from uavbls.config.schemas import register_configs
+from uavbls.config.validation import ConfigError, first_line
 from uavbls.envs import UavBlsEnv
 from uavbls.policies.scoring import evaluate, reference_summaries
+from uavbls.study.config import Fig2Config, Sb3ReferenceConfig
 from uavbls.study.external import VARIANT, Rules, study_rules
 from uavbls.study.golden import baseline_fingerprint
 from uavbls.study.plan import compose_fig2, store_folder, typed_env
@@ -68,7 +82,7 @@ from uavbls.training.plateau import plateau_reached
 from uavbls.training.sb3 import N_ENVS, Clock, missing_sb3_message, sb3_eval_policy, sb3_model
 
 log = logging.getLogger("sb3_reference")
-REPO = Path(__file__).resolve().parents[1]
+register_configs()
 
 
 # ---------------------------------------------------------------------------------------- one seed
@@ -281,17 +295,23 @@ def score(rules: Rules, model_path: Path) -> dict[str, list[float]]:
     return held_out_evaluation(rules, sb3_eval_policy(PPO.load(model_path, device="cpu")))[1]
 
 
-def run(
-    fig2_overrides: list[str], seeds: list[int] | None, work_dir: Path | None, allow_dirty: bool = False
-) -> list[Path]:
-    """Train-or-reuse SB3's PPO on each seed of the study named by ``fig2_overrides``; the records' paths.
+def study_config(overrides: list[str]) -> Fig2Config:
+    """The Fig. 2 study that ``overrides`` name; one that does not compose, or holds a bad value, is
+    a :class:`ConfigError` naming ``study``."""
+    try:
+        return compose_fig2(overrides)
+    except (HydraException, OmegaConfBaseException, ValueError) as error:
+        raise ConfigError(f"study={overrides!r} is invalid: {first_line(error)}") from None
+
+
+def run(cfg: Fig2Config, seeds: list[int] | None, work_dir: Path | None, allow_dirty: bool = False) -> list[Path]:
+    """Train-or-reuse SB3's PPO on each seed of the study ``cfg``; the records' paths.
 
     A record whose key matches but which an env or baseline change retired is scored again from
     its saved model: the same numbers keep it (a refactor), other numbers train it anew."""
-    cfg = compose_fig2(fig2_overrides)
     training_commit(allow_dirty)  # a record names the code that made it: refuse a dirty tree
     store = store_folder(cfg)
-    work = work_dir or REPO / "outputs" / "sb3_reference" / cfg.name
+    work = (work_dir or Path("outputs") / "sb3_reference" / cfg.name).resolve()
     golden = baseline_fingerprint()
     written = []
     for seed in cfg.seeds if seeds is None else seeds:
@@ -328,25 +348,23 @@ def run(
     return written
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter
-    )
-    parser.add_argument("overrides", nargs="*", help="experiments.paper_fig2 overrides naming the study")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default: the study's seeds")
-    parser.add_argument("--work-dir", type=Path, default=None, help="where the SB3 models go (not in git)")
-    parser.add_argument("--allow-dirty", action="store_true", help="train from a tree with uncommitted changes")
-    args = parser.parse_args(argv)
+@hydra.main(config_path=str(CONF_DIR / "sb3_reference"), config_name="sb3_reference", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        args = to_config(cfg, Sb3ReferenceConfig)
+        study = study_config(args.study)
+    except ConfigError as error:
+        raise SystemExit(f"sb3_reference: {error}") from None
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s] %(message)s", force=True)
     problem = missing_sb3_message()
     if problem:
-        parser.exit(2, problem + "\n")
+        raise SystemExit(problem)
     from uavbls.training.checkpoint import CheckpointError
 
     try:
-        paths = run(args.overrides, args.seeds, args.work_dir, args.allow_dirty)
+        paths = run(study, args.seeds, Path(args.work_dir) if args.work_dir else None, args.allow_dirty)
     except CheckpointError as error:
-        parser.exit(2, f"{error}\n")
+        raise SystemExit(f"sb3_reference: {error}") from None
     for path in paths:
         print(path)
 

@@ -1,8 +1,11 @@
 """Why the learners fall short of the planner: a diagnostic on the study's own held-out episodes.
 
-``python -m experiments.shortfall --runs /work/studies/paper_fig2-converged-paper/runs --out experiments/results/shortfall_paper.json``
+``python -m experiments.shortfall runs=/work/studies/paper_fig2-converged-paper/runs out=experiments/results/shortfall_paper.json``
 
-Every finished run folder under ``--runs`` (one with ``eval_summary.json`` and a ``latest``
+(config: ``conf/shortfall/shortfall.yaml``, every field documented in ``uavbls.study.config.ShortfallConfig``;
+a value out of range, or a ``runs`` folder that does not exist, is refused in one line naming the field)
+
+Every finished run folder under ``runs`` (one with ``eval_summary.json`` and a ``latest``
 checkpoint; named ``<variant>_s<seed>-<key>`` by the study) is reloaded as ``uavbls.evaluate``
 reloads it (its ``config.yaml``, networks and observation transforms) and its deterministic policy
 is rolled out on the study's held-out episodes (32 episodes of seed 20 250 702, the evaluated
@@ -33,34 +36,39 @@ deviation, min and max over its seeds), it measures:
     at the sensors the policy starves, and what each collects of the data of the sensors it serves.
 
 The rewards of every policy are checked against the study's records in the results store
-(``--store``): the same episodes give the same per-episode rewards. ``--report <json>`` prints
-the tables of docs/algorithms.md ("Why the learners fall short of the planner") from a result.
-CPU by default (``--device``), one torch thread.
+(``store``; ``store=null``: no check): the same episodes give the same per-episode rewards.
+``report=<json>`` prints the tables of docs/algorithms.md ("Why the learners fall short of the
+planner") from a result. CPU by default (``device``), one torch thread (``threads``); the planner's
+settings over its defaults in ``planner`` (``+planner.horizon=3 +planner.samples=4``, for tests).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
+import hydra
 import numpy as np
 import torch
-from omegaconf import OmegaConf
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from uavbls.conf import CONF_DIR
 
+from uavbls.config.schema import to_config
+from uavbls.config.schemas import register_configs
+from uavbls.config.validation import ConfigError
 from uavbls.envs import UavBlsEnv, unwrap
 from uavbls.policies.registry import PLANNER, make_baseline
 from uavbls.policies.scoring import rollout
-from uavbls.study.config import HELD_OUT_SEED
+from uavbls.study.config import HELD_OUT_SEED, ShortfallConfig
 from uavbls.study.plan import compose_fig2
 from uavbls.study.store import git_commit, parse_run_folder_name
 
 REPO = Path(__file__).resolve().parents[1]
+register_configs()
 EPISODES, EVAL_SEED, CHECKPOINT = 32, HELD_OUT_SEED, "latest"  # the converged study's held-out episodes
-STORE = REPO / "experiments" / "results" / "store" / "paper_fig2-converged-paper"
 STARVED_SHARE = 0.05  # a sensor that got less than this share of its generated data is "starved"
 HOVER_SPEED_M_S = 1.0  # a slot whose move is slower than this counts as hovering
 TERMS = ("energy", "data", "fairness", "boundary")
@@ -273,7 +281,7 @@ def finished_runs(runs_dir: Path, checkpoint: str = CHECKPOINT) -> list[Path]:
     from uavbls.evaluate import checkpoint_path
 
     if not runs_dir.is_dir():
-        raise SystemExit(f"--runs {runs_dir} is not a folder of training runs")
+        raise SystemExit(f"runs={str(runs_dir)!r} is invalid: must be a folder of training runs")
     found = []
     for run_dir in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
         if (run_dir / "eval_summary.json").is_file() and (run_dir / "config.yaml").is_file():
@@ -284,7 +292,7 @@ def finished_runs(runs_dir: Path, checkpoint: str = CHECKPOINT) -> list[Path]:
                 continue
     if not found:
         raise SystemExit(
-            f"--runs {runs_dir} holds no finished run: a finished run folder has eval_summary.json, config.yaml "
+            f"runs={str(runs_dir)!r} holds no finished run: a finished run folder has eval_summary.json, config.yaml "
             f"and a {checkpoint!r} checkpoint (a run still training has none of the first)"
         )
     return found
@@ -607,41 +615,22 @@ def tables(result: dict[str, Any]) -> str:
 
 
 # ---------------------------------------------------------------------------- the CLI
-def planner_overrides(pairs: list[str]) -> dict[str, Any]:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep:
-            raise SystemExit(
-                f"--planner {pair!r} is invalid: write KEY=VALUE (a field of uavbls.policies.planner.MpcConfig)"
-            )
-        out[key] = json.loads(value) if value not in ("cem", "mppi", "tour") else value
-    return out
-
-
-def main(argv: list[str] | None = None) -> dict[str, Any] | None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=Path, help="a study's folder of run folders (<variant>_s<seed>-<key>)")
-    parser.add_argument("--out", type=Path, default=REPO / "experiments" / "results" / "shortfall_paper.json")
-    parser.add_argument("--episodes", type=int, default=EPISODES)
-    parser.add_argument("--seed", type=int, default=EVAL_SEED, help="the held-out episodes' seed")
-    parser.add_argument("--checkpoint", default=CHECKPOINT)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--store", default=str(STORE), help="the study's store folder to check against; 'none': skip")
-    parser.add_argument("--planner", action="append", default=[], metavar="KEY=VALUE", help="planner settings (tests)")
-    parser.add_argument("--report", type=Path, help="print the doc's tables of this result JSON and exit")
-    args = parser.parse_args(argv)
+@hydra.main(config_path=str(CONF_DIR / "shortfall"), config_name="shortfall", version_base="1.3")
+def main(cfg: DictConfig) -> dict[str, Any] | None:
+    """The CLI; called with a composed config (``conf/shortfall``) it runs in-process (tests)."""
+    try:
+        args = to_config(cfg, ShortfallConfig)
+    except ConfigError as error:
+        raise SystemExit(f"shortfall: {error}") from None
     if args.report is not None:
-        print(tables(json.loads(args.report.read_text())))
+        print(tables(json.loads(Path(args.report).read_text())))
         return None
-    if args.runs is None:
-        parser.error("--runs is required (or --report)")
+    assert args.runs is not None
     torch.set_num_threads(args.threads)
-    runs = finished_runs(args.runs, args.checkpoint)
+    runs = finished_runs(Path(args.runs), args.checkpoint)
     print(f"{len(runs)} finished runs under {args.runs}: {', '.join(r.name for r in runs)}", flush=True)
     start = time.perf_counter()
-    store = None if args.store == "none" else Path(args.store)
+    store = None if args.store is None else Path(args.store)
     with torch.no_grad():  # a scoped switch: main() is also called in-process (tests)
         result = analyse(
             runs,
@@ -649,21 +638,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
             seed=args.seed,
             checkpoint=args.checkpoint,
             device=args.device,
-            planner=planner_overrides(args.planner),
+            planner=dict(args.planner),
             store=store if store is not None and store.is_dir() else None,
             log=lambda line: print(line, flush=True),
         )
+    typed = HydraConfig.get().overrides.task if HydraConfig.initialized() else []  # the command as typed
     result = {
-        "command": "python -m experiments.shortfall " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": " ".join(["python -m experiments.shortfall", *typed]),
         "commit": git_commit(REPO),
         "threads": args.threads,
         "seconds": round(time.perf_counter() - start, 1),
         **result,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1) + "\n")
     print(tables(result))
-    print(f"Wrote {args.out}")
+    print(f"Wrote {out}")
     return result
 
 

@@ -30,12 +30,12 @@ pending, and the cells that need it are left out).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import statistics
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import hydra
@@ -84,7 +84,7 @@ def learner_of(algo: str, tokens: bool) -> str:
 
 
 def plan_study(
-    args: argparse.Namespace, common: list[str], token_updates: list[str], flat_recipe: list[str]
+    args: SimpleNamespace, common: list[str], token_updates: list[str], flat_recipe: list[str]
 ) -> dict[str, Any]:
     source = args.train_n[0]
     runs: list[Run] = []
@@ -174,7 +174,7 @@ def transfer_evaluation(
 def main(cfg: DictConfig) -> None:
     config = OmegaConf.to_object(cfg)
     assert isinstance(config, TransferConfig)
-    args = argparse.Namespace(**dataclasses.asdict(config))
+    args = SimpleNamespace(**dataclasses.asdict(config))  # the config, its paths as Paths
     args.out, args.work_dir = Path(args.out), Path(args.work_dir)
     args.store = Path(args.store) if args.store is not None else None
     if args.report:
@@ -207,7 +207,7 @@ def main(cfg: DictConfig) -> None:
     report(results, args.out.with_suffix(".png"))
 
 
-def assemble(plan: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+def assemble(plan: dict[str, Any], args: SimpleNamespace) -> dict[str, Any]:
     """The study's rows, every one from a store record (evaluations made once, then reused)."""
     store, source = Path(plan["store"]), args.train_n[0]
     runs, pending = {}, set()

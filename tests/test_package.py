@@ -111,8 +111,14 @@ for group, options in groups.items():
 for name in ("evaluate", "study_job", "launch_job"):
     compose_config(CONF_DIR, name, [])
     composed.append(name)
-compose_config(CONF_DIR / "transfer", "transfer_study", [])
-composed.append("transfer_study")
+for folder, name in (
+    ("transfer", "transfer_study"),
+    ("sb3_reference", "sb3_reference"),
+    ("shortfall", "shortfall"),
+    ("recipe_screen", "recipe_screen"),
+):
+    compose_config(CONF_DIR / folder, name, [])
+    composed.append(name)
 for profile in sorted(p.stem for p in (CONF_DIR / "fig2" / "profile").glob("*.yaml")):
     compose_fig2([f"profile={profile}"])
     composed.append(f"fig2 profile={profile}")
@@ -135,7 +141,8 @@ def test_the_installed_wheel_composes_every_shipped_config_from_another_folder(i
         for p in (REPO / "conf" / g).glob("*.yaml")
     }
     expected |= {f"fig2 profile={p.stem}" for p in (REPO / "conf" / "fig2" / "profile").glob("*.yaml")}
-    assert expected | {"evaluate", "study_job", "launch_job", "transfer_study"} == set(answer["composed"])
+    studies = {"transfer_study", "sb3_reference", "shortfall", "recipe_screen"}
+    assert expected | {"evaluate", "study_job", "launch_job", *studies} == set(answer["composed"])
     assert answer["golden"] == sorted(json.loads((REPO / "uavbls" / "study" / "golden.json").read_text())["learners"])
     assert not any(elsewhere.iterdir())
 

@@ -14,8 +14,10 @@ from types import SimpleNamespace
 import pytest
 from conftest import REPO, run_cli
 from omegaconf import OmegaConf
+from uavbls.conf import CONF_DIR
 
 from experiments import sb3_reference
+from uavbls.config.compose import compose_config
 from uavbls.report.analysis import OBJECTIVE
 from uavbls.report.tables import external_aim
 from uavbls.study import external
@@ -31,11 +33,23 @@ TINY_SB3 = [
 ]
 
 
+def study(overrides: list[str]) -> str:
+    """The ``study`` argument of ``python -m experiments.sb3_reference`` naming the Fig. 2 study of
+    ``overrides``: a Hydra list of them, each a quoted string (an ``=`` is not a bare list element)."""
+    assert not any("'" in o or "\\" in o for o in overrides)
+    return "study=[" + ",".join(f"'{o}'" for o in overrides) + "]"
+
+
 @pytest.mark.slow
 def test_sb3_ppo_is_held_to_the_study_ppo_runs_rules_and_its_record_is_reused(tmp_path):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "fig2"
-    args = [*TINY_SB3, f"out_dir={out}", "--seeds", "0", "--work-dir", str(tmp_path / "work")]
+    args = [
+        study([*TINY_SB3, f"out_dir={out}"]),
+        "seeds=[0]",
+        f"work_dir={tmp_path / 'work'}",
+        f"hydra.run.dir={tmp_path}",
+    ]
     first = run_cli("experiments.sb3_reference", args, cwd=REPO, timeout=600)
     assert first.returncode == 0, first.stderr[-3000:]
     path = out / "store" / "sb3_ppo_s0.json"
@@ -69,10 +83,15 @@ def test_a_twice_killed_sb3_run_resumes_each_time_to_the_unbroken_runs_record(tm
     import torch
 
     # No plateau stop: four rollouts to the frame cap, an evaluation after each.
-    study = [*TINY_SB3[:-1], "+frame_caps.ppo=65536", "plateau_window=null"]
+    tiny = [*TINY_SB3[:-1], "+frame_caps.ppo=65536", "plateau_window=null"]
 
     def args(name):
-        return [*study, f"out_dir={tmp_path / name}", "--seeds", "0", "--work-dir", str(tmp_path / f"work_{name}")]
+        return [
+            study([*tiny, f"out_dir={tmp_path / name}"]),
+            "seeds=[0]",
+            f"work_dir={tmp_path / f'work_{name}'}",
+            f"hydra.run.dir={tmp_path}",
+        ]
 
     unbroken = run_cli("experiments.sb3_reference", args("unbroken"), cwd=REPO, timeout=600)
     assert unbroken.returncode == 0, unbroken.stderr[-3000:]
@@ -134,6 +153,38 @@ def test_a_resume_file_of_another_run_or_older_code_is_refused_by_name(tmp_path)
     path.write_bytes(b"not a torch file")
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
         sb3_reference.load_progress(path, model=None, key="k-new", golden="g")
+
+
+def test_the_study_argument_names_the_study_its_overrides_compose(tmp_path):
+    """What the slow tests above pass, checked without SB3: each quoted override arrives whole."""
+    overrides = [*TINY_SB3, f"out_dir={tmp_path}"]
+    cfg = compose_config(CONF_DIR / "sb3_reference", "sb3_reference", [study(overrides), "seeds=[0]"])
+    assert list(cfg.study) == overrides and list(cfg.seeds) == [0] and cfg.work_dir is None
+    assert sb3_reference.study_config(list(cfg.study)) == compose_fig2(overrides)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["seeds=[-1]"], r"seeds=\[-1\] is invalid: must be integers >= 0"),
+        (["seeds=[]"], r"seeds=\[\] is invalid: must name at least one seed"),
+        ([study(["observation=fancy"])], r"study=\['observation=fancy'\] is invalid: observation='fancy' is invalid"),
+        ([study(["profile=nonexistent"])], r"study=\['profile=nonexistent'\] is invalid: .*profile"),
+    ],
+)
+def test_bad_arguments_are_refused_in_one_line_naming_the_field(args, message):
+    """Checked before SB3 is looked for, so without it too; the CLI prints the line, no traceback."""
+    cfg = compose_config(CONF_DIR / "sb3_reference", "sb3_reference", args)
+    with pytest.raises(SystemExit, match=f"^sb3_reference: {message}"):
+        sb3_reference.main(cfg)
+
+
+def test_the_cli_refuses_a_study_that_does_not_compose_without_a_traceback(tmp_path):
+    done = run_cli("experiments.sb3_reference", [study(["observation=fancy"]), f"hydra.run.dir={tmp_path}"], cwd=REPO)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines()[-1] == (
+        "sb3_reference: study=['observation=fancy'] is invalid: observation='fancy' is invalid: must be 'paper' or 'rich'"
+    )
 
 
 def test_a_cadence_sb3_cannot_keep_is_refused_by_name():

@@ -15,7 +15,9 @@ from conftest import REPO, run_cli
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
+from uavbls.conf import CONF_DIR
 
+from uavbls.config.compose import compose_config
 from uavbls.envs import EnvConfig, UavBlsEnv, physics
 from uavbls.policies.registry import make_baseline
 from uavbls.policies.scoring import rollout
@@ -148,14 +150,45 @@ def test_gap_shares_add_up_and_seeds_aggregate():
     }
 
 
+def composed(overrides: list[str]):
+    """The config ``python -m experiments.shortfall <overrides>`` runs (conf/shortfall), for ``main``."""
+    return compose_config(CONF_DIR / "shortfall", "shortfall", overrides)
+
+
 def test_a_runs_folder_without_a_finished_run_is_refused_clearly(tmp_path):
     (tmp_path / "sac_s0-0123abcd").mkdir()  # a run still training: no eval_summary.json
+    out = f"out={tmp_path / 'out.json'}"
     with pytest.raises(SystemExit, match="holds no finished run"):
-        shortfall.main(["--runs", str(tmp_path), "--out", str(tmp_path / "out.json")])
-    with pytest.raises(SystemExit, match="is not a folder"):
-        shortfall.main(["--runs", str(tmp_path / "missing"), "--out", str(tmp_path / "out.json")])
+        shortfall.main(composed([f"runs={tmp_path}", out]))
+    with pytest.raises(SystemExit, match=r"^shortfall: runs='.*missing' is invalid: .*\(it does not exist\)$"):
+        shortfall.main(composed([f"runs={tmp_path / 'missing'}", out]))
     assert not (tmp_path / "out.json").exists()
     assert torch.is_grad_enabled(), "main() switched gradients off for the rest of the process"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["runs={missing}"], r"runs='.*missing' is invalid: must be a folder of training runs \(it does not exist\)"),
+        (["runs={file}"], r"runs='.*file' is invalid: must be a folder of training runs \(it is a file\)"),
+        ([], r"runs=None is invalid: must name a folder of training runs \(or set report\)"),
+        (["runs={tmp}", "episodes=-2"], r"episodes=-2 is invalid: must be an integer >= 1"),
+        (["runs={tmp}", "threads=0"], r"threads=0 is invalid: must be an integer >= 1"),
+        (["runs={tmp}", "device=tpu"], r"device='tpu' is invalid"),
+        (["report={missing}"], r"report='.*missing' is invalid: must be a result JSON"),
+    ],
+)
+def test_bad_arguments_are_refused_in_one_line_naming_the_field(tmp_path, overrides, message):
+    (tmp_path / "file").write_text("")
+    paths = {"missing": tmp_path / "missing", "file": tmp_path / "file", "tmp": tmp_path}
+    with pytest.raises(SystemExit, match=f"^shortfall: {message}"):
+        shortfall.main(composed([o.format(**paths) for o in overrides]))
+
+
+def test_the_cli_refuses_a_missing_runs_folder_without_a_traceback(tmp_path):
+    done = run_cli("experiments.shortfall", [f"runs={tmp_path / 'missing'}", f"hydra.run.dir={tmp_path}"], cwd=REPO)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines()[-1].startswith(f"shortfall: runs='{tmp_path / 'missing'}' is invalid")
 
 
 @pytest.mark.slow
@@ -165,28 +198,15 @@ def test_the_cli_on_a_tiny_trained_run_matches_uavbls_evaluate(tiny_runs, tmp_pa
     (runs / "ppo_s0-89abcdef").mkdir()  # unfinished: skipped
     out = tmp_path / "shortfall.json"
     small_planner = ["horizon=3", "samples=4", "iterations=1", "elites=2"]
-    done = run_cli(
-        "experiments.shortfall",
-        [
-            "--runs",
-            str(runs),
-            "--out",
-            str(out),
-            "--episodes",
-            "2",
-            "--seed",
-            "5",
-            "--store",
-            "none",
-            *(arg for p in small_planner for arg in ("--planner", p)),
-        ],
-        cwd=REPO,
-    )
+    args = [f"runs={runs}", f"out={out}", "episodes=2", "seed=5", "store=null"]
+    args += [f"+planner.{setting}" for setting in small_planner]
+    done = run_cli("experiments.shortfall", [*args, f"hydra.run.dir={tmp_path}"], cwd=REPO)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(out.read_text())
     assert set(result["policies"]) == {"sac_s0", "mpc", "tour", "greedy_full"}
     assert result["variants"]["sac"]["runs"] == ["sac_s0"]
     assert result["planner_overrides"] == {"horizon": 3, "samples": 4, "iterations": 1, "elites": 2}
+    assert result["command"] == " ".join(["python -m experiments.shortfall", *args])  # as typed, Hydra's own aside
     assert result["policies"]["mpc"]["gap_to_planner"]["reward"] == 0.0
     learner = result["policies"]["sac_s0"]
     assert abs(learner["metrics"]["terms/residual"]) < 1e-3
@@ -221,8 +241,9 @@ def test_the_docs_tables_are_the_committed_result_rendered(name):
     text = (REPO / "docs" / "algorithms.md").read_text()
     section = text.split("### Why the learners fall short of the planner", 1)[1].split("\n### ", 1)[0]
     assert shortfall.tables(result) in section, (
-        f"run python -m experiments.shortfall --report experiments/results/{name} and paste its tables"
+        f"run python -m experiments.shortfall report=experiments/results/{name} and paste its tables"
     )
-    assert "python -m experiments.shortfall --runs" in section and f"experiments/results/{name}" in section
+    assert "python -m experiments.shortfall runs=" in section and f"experiments/results/{name}" in section
+    assert f"report=experiments/results/{name}" in section and not any(f"--{a}" in section for a in ("runs", "report"))
     assert result["episodes"] == shortfall.EPISODES and result["eval_seed"] == shortfall.EVAL_SEED
     assert all(abs(p["metrics"]["terms/residual"]) < 1e-3 for p in result["policies"].values())

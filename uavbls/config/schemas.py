@@ -13,7 +13,15 @@ from hydra.core.config_store import ConfigStore
 from uavbls.algos import ALGORITHMS
 from uavbls.config.schema import Config, EvaluateConfig, LoggerConfig, ModelConfig, ReplayConfig
 from uavbls.envs.config import EnvConfig
-from uavbls.study.config import Fig2Config, LaunchJobConfig, StudyJobConfig, TransferConfig
+from uavbls.study.config import (
+    Fig2Config,
+    LaunchJobConfig,
+    RecipeScreenConfig,
+    Sb3ReferenceConfig,
+    ShortfallConfig,
+    StudyJobConfig,
+    TransferConfig,
+)
 
 
 def register_configs() -> None:
@@ -23,6 +31,9 @@ def register_configs() -> None:
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(name="fig2_schema", node=Fig2Config)  # the Fig. 2 studies (conf/fig2/)
     cs.store(name="transfer_schema", node=TransferConfig)  # the transfer study (conf/transfer/)
+    cs.store(name="sb3_reference_schema", node=Sb3ReferenceConfig)  # SB3 PPO, a study's rules (conf/sb3_reference/)
+    cs.store(name="shortfall_schema", node=ShortfallConfig)  # the shortfall diagnostic (conf/shortfall/)
+    cs.store(name="recipe_screen_schema", node=RecipeScreenConfig)  # the recipe screen (conf/recipe_screen/)
     cs.store(name="study_job_schema", node=StudyJobConfig)
     cs.store(name="launch_job_schema", node=LaunchJobConfig)
     cs.store(group="env", name="env_schema", node=EnvConfig)

@@ -1,12 +1,16 @@
 """The typed config of a study (``conf/fig2/``): its learners, baselines, seeds, budget and
-held-out episodes, and the constants every study shares."""
+held-out episodes, and the constants every study shares; and the typed arguments of the other
+study commands (``conf/transfer/``, ``conf/sb3_reference/``, ``conf/shortfall/``, ``conf/recipe_screen/``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from omegaconf import MISSING
+
+from uavbls.config.validation import require, require_device
 
 # Hydra launchers that spread a study's jobs (uavbls.study.launch): joblib (local lanes), submitit_local
 # (a local pool), slurm_cluster or submitit_slurm (a SLURM cluster), basic (one at a time).
@@ -182,3 +186,87 @@ class TransferConfig:
             raise ValueError("train_n and seeds each need at least one value")
         if self.jobs < 1 or self.episodes < 1 or self.frames < 1 or self.eval_every < 1:
             raise ValueError("jobs, episodes, frames and eval_every must be integers >= 1")
+
+
+@dataclass
+class Sb3ReferenceConfig:
+    """Arguments of the SB3 reference (``conf/sb3_reference/sb3_reference.yaml``): Stable-Baselines3's
+    PPO at its defaults, trained under a Fig. 2 study's own rules (``uavbls.study.external``) into that
+    study's store. The study is named by its own overrides, as its command takes them."""
+
+    # The Fig. 2 study's overrides (conf/fig2/paper_fig2.yaml), each a quoted string of the list:
+    # study=['profile=converged','observation=rich']. The study sets the env, the rules and the store.
+    study: list[str] = field(default_factory=list)
+    seeds: list[int] | None = None  # the seeds trained (or reused); null: the study's seeds
+    # The SB3 models and resume files (not in git); null: outputs/sb3_reference/<the study's name>,
+    # from the folder the command is started in.
+    work_dir: str | None = None
+    allow_dirty: bool = False  # train from a tree with uncommitted changes (the records say +dirty)
+
+    def __post_init__(self) -> None:
+        if self.seeds is not None:
+            require(len(self.seeds) > 0, "seeds", self.seeds, "must name at least one seed, or be null for the study's")
+            require(all(s >= 0 for s in self.seeds), "seeds", self.seeds, "must be integers >= 0")
+
+
+@dataclass
+class ShortfallConfig:
+    """Arguments of the shortfall diagnostic (``conf/shortfall/shortfall.yaml``, which sets its paths):
+    every finished run folder under ``runs`` and the MPC planner, the Tour and Greedy (P_max) rolled
+    out on a study's held-out episodes, their reward terms, sensors, horizon and flight measured."""
+
+    # A study's folder of run folders (<variant>_s<seed>-<key>, e.g. <out_dir>/runs of a Fig. 2
+    # study); the run folders that finished (eval_summary.json, config.yaml and the checkpoint) are
+    # analysed, the others skipped. Needed unless ``report`` is set.
+    runs: str | None = None
+    out: str = MISSING  # the result (JSON)
+    episodes: int = 32  # held-out episodes, one batch (the converged study's 32)
+    seed: int = HELD_OUT_SEED  # their episode seed (the studies' held-out seed)
+    checkpoint: str = "latest"  # the evaluated checkpoint of each run, as the studies evaluate it
+    device: str = "cpu"  # "cpu" | "cuda" | "cuda:N" | "auto"
+    threads: int = 1  # torch threads
+    # The study's store folder: every policy's per-episode rewards are checked against its records
+    # there; null (or a folder that does not exist): no check.
+    store: str | None = None
+    # Settings of the MPC planner (fields of uavbls.policies.planner.MpcConfig) over its defaults, each
+    # added by name: +planner.horizon=3 +planner.samples=4 (the tests' small planner); empty: the defaults.
+    planner: dict[str, Any] = field(default_factory=dict)
+    report: str | None = None  # a result (JSON): only print the doc's tables of it, analyse nothing
+
+    def __post_init__(self) -> None:
+        require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
+        require(self.threads >= 1, "threads", self.threads, "must be an integer >= 1")
+        require(0 <= self.seed < 2**63, "seed", self.seed, "must be an integer in [0, 2^63)")
+        require_device(self.device)
+        if self.report is not None:
+            require(Path(self.report).is_file(), "report", self.report, "must be a result JSON (no such file)")
+            return
+        require(self.runs is not None, "runs", self.runs, "must name a folder of training runs (or set report)")
+        assert self.runs is not None
+        runs = Path(self.runs)
+        why = " (it is a file)" if runs.is_file() else " (it does not exist)"
+        require(runs.is_dir(), "runs", self.runs, "must be a folder of training runs" + why)
+
+
+@dataclass
+class RecipeScreenConfig:
+    """Arguments of the recipe screen (``conf/recipe_screen/recipe_screen.yaml``, which sets its paths):
+    training recipes (the command's candidates, each a few overrides of the README's command) trained
+    on every seed and scored on tuning episodes that no reported number uses."""
+
+    candidates: list[str] | None = None  # the candidates screened, by name; null: every one of them
+    seeds: list[int] = field(default_factory=lambda: [0, 1])  # each candidate trains once per seed
+    frames: int = 409_600  # each run's frame budget (the README's command)
+    episodes: int = 16  # tuning episodes of each run's final evaluation (seed + the tuning offset)
+    jobs: int = 2  # joblib lanes, one torch thread each
+    work_dir: str = "outputs/recipe_screen"  # run folders (<candidate>_s<seed>) and the plan; not in git
+    out: str = MISSING  # the screen's record (JSON); candidates of earlier calls at the same budget stay in it
+
+    def __post_init__(self) -> None:
+        if self.candidates is not None:
+            require(len(self.candidates) > 0, "candidates", self.candidates, "must name one, or be null for all")
+        require(len(self.seeds) > 0, "seeds", self.seeds, "must name at least one seed")
+        require(all(s >= 0 for s in self.seeds), "seeds", self.seeds, "must be integers >= 0")
+        require(self.frames >= 1, "frames", self.frames, "must be an integer >= 1")
+        require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
+        require(self.jobs >= 1, "jobs", self.jobs, "must be an integer >= 1")
