@@ -59,7 +59,10 @@ def pytest_collection_modifyitems(config, items):
 
 
 def tiny_overrides(algo: str) -> list[str]:
-    return [f"algo={algo}", *TINY, *TINY_ALGO.get(algo, TINY_ALGO["default"])]
+    from uavbls.algos import get_algorithm
+
+    on_policy = not get_algorithm(algo).uses_replay  # ppo and the fleet's mappo and ippo
+    return [f"algo={algo}", *TINY, *TINY_ALGO["ppo" if on_policy else "default"]]
 
 
 @pytest.fixture

@@ -37,8 +37,15 @@ def collect(config, env, agent, batches: int):
     return out
 
 
-@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
-@pytest.mark.parametrize("actor", ["mlp", "performer"])
+@pytest.mark.parametrize(
+    ("algo", "actor"),
+    [
+        (algo, actor)
+        for algo in sorted(ALGORITHMS)
+        # the fleet learners' policy is the shared multi-agent MLP (their config refuses a Performer)
+        for actor in (("mlp",) if getattr(ALGORITHMS[algo], "multi_agent", False) else ("mlp", "performer"))
+    ],
+)
 def test_algorithm_learns_with_finite_losses_and_changes_its_policy(compose_config, algo, actor):
     config, _, env, agent = build(compose_config, algo, f"model.actor={actor}")
     before = [p.detach().clone() for p in agent.actor.parameters()]
@@ -311,6 +318,7 @@ STATE_KEYS = {
     "ppo": {"loss_module", "optimizer", "counters"},
 }
 STATE_KEYS["sac_pp"] = STATE_KEYS["tqc"] = STATE_KEYS["sac"]
+STATE_KEYS["mappo"] = STATE_KEYS["ippo"] = STATE_KEYS["ppo"]  # the fleet's PPOs hold PPO's state
 
 
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))

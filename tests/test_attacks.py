@@ -366,8 +366,10 @@ def test_a_signal_saves_a_checkpoint_and_says_how_to_resume(tmp_path, signum):
 
 # ---------------------------------------------------------------------------- 6. non-finite guard
 NONFINITE_MATRIX = [
-    (algo, replay) for algo in sorted(ALGORITHMS) if algo != "ppo" for replay in ("uniform", "prioritized")
-] + [("ppo", "auto")]
+    (algo, replay)
+    for algo in sorted(ALGORITHMS)
+    for replay in (("uniform", "prioritized") if ALGORITHMS[algo].uses_replay else ("auto",))  # on-policy: no buffer
+]
 
 
 @pytest.mark.parametrize(("algo", "replay"), NONFINITE_MATRIX)

@@ -22,6 +22,10 @@ from uavbls.training.builders import load_run_config, resolve_choices
 @pytest.mark.parametrize("actor", ["auto", "mlp", "performer"])
 def test_every_algorithm_and_actor_composes(compose_config, algo, actor):
     config = to_config(compose_config([f"algo={algo}", f"model.actor={actor}"]))
+    if getattr(ALGORITHMS[algo], "multi_agent", False) and actor == "performer":
+        with pytest.raises(ConfigError, match=rf"model\.actor='performer' is invalid for algo={algo}"):
+            resolve_choices(config)
+        return
     choices = resolve_choices(config)
     assert config.algo.name == algo
     assert choices.actor == (ALGORITHMS[algo].default_actor if actor == "auto" else actor)

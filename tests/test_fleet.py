@@ -275,3 +275,34 @@ def test_the_bound_of_a_fleet_charges_every_uav_its_least_energy():
     least = min(float(physics.rotary_wing_power_W(torch.tensor(speeds), **config.uav.propulsion_kwargs()).min()), 1e9)
     per_uav = (least + config.uav.tx_power_min_W) * config.slot_s / config.energy_ref_J * config.horizon_slots
     np.testing.assert_allclose(float(one - three), 2 * per_uav, rtol=1e-6)
+
+
+# ------------------------------------------------------------------ fleet learners through the CLI
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["mappo", "ippo"])
+def test_a_fleet_learner_trains_and_is_evaluated_through_the_cli(tmp_path, algo):
+    import json
+
+    from conftest import REPO, run_cli, tiny_overrides
+
+    run_dir = tmp_path / "run"
+    args = [*tiny_overrides(algo), "env.n_uavs=2", "train.plots=true", f"hydra.run.dir={run_dir}"]
+    result = run_cli("uavbls.train", args, cwd=REPO)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((run_dir / "eval_summary.json").read_text())
+    assert summary["algo"] == algo and set(summary["reference_policies"]) == {"random", "greedy_full", "tour"}
+    assert len(summary["trajectory"]["uav_position_m"][0]) == 2  # both UAVs' paths are recorded
+    assert (run_dir / "plots" / "trajectory.png").exists()
+    again = run_cli("uavbls.evaluate", [f"run_dir={run_dir}", "episodes=2", "seed=5"], cwd=REPO)
+    assert again.returncode == 0, again.stderr[-3000:]
+
+
+def test_a_single_uav_learner_refuses_a_fleet_by_name(compose_config):
+    from uavbls.config.schema import to_config
+    from uavbls.training.builders import resolve_choices
+
+    config = to_config(compose_config(["algo=sac_pp", "env.n_uavs=3"]))
+    with pytest.raises(ConfigError, match=r"env\.n_uavs=3 is invalid for algo=sac_pp: .*algo=mappo\|ippo"):
+        resolve_choices(config)

@@ -10,7 +10,7 @@ from conftest import REPO, run_cli, tiny_overrides
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from uavbls.algos import ALGORITHMS
+from uavbls.algos import ALGORITHMS, FLEET_ALGORITHMS
 from uavbls.config.schema import to_config
 from uavbls.training.builders import make_agent, make_collector, make_env, resolve_choices
 
@@ -24,13 +24,18 @@ def build(compose_config, algo: str, n_sensors: int, *extra: str):
     return config, env, make_agent(config, choices, env, torch.device("cpu"))
 
 
+# Token mode (a Performer over sensor tokens, a set critic) is the single-UAV learners': the fleet
+# learners' shared MLP reads a UAV's flat observation.
+TOKEN_LEARNERS = sorted(set(ALGORITHMS) - set(FLEET_ALGORITHMS))
+
+
 def critics(agent) -> list[torch.nn.Module]:
     loss = agent.loss_module
     network = getattr(loss, "qvalue_network", None) or getattr(loss, "critic_network", None)
     return [network]
 
 
-@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+@pytest.mark.parametrize("algo", TOKEN_LEARNERS)
 @pytest.mark.parametrize("n_sensors", [3, 7])
 def test_every_algorithm_trains_in_token_mode_with_gradients_reaching_every_network(compose_config, algo, n_sensors):
     config, env, agent = build(compose_config, algo, n_sensors, "env.layout=resample")
@@ -79,7 +84,7 @@ def test_the_set_critic_has_its_own_per_token_width(compose_config):
 
 
 def test_every_parameter_shape_is_the_same_at_any_number_of_sensors(compose_config):
-    for algo in sorted(ALGORITHMS):
+    for algo in TOKEN_LEARNERS:
         _, _, small = build(compose_config, algo, 3)
         _, _, large = build(compose_config, algo, 11)
         shapes = {n: p.shape for n, p in small.loss_module.named_parameters()}

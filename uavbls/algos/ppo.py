@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
+from torch import nn
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
@@ -62,11 +63,17 @@ class Ppo(Algorithm):
     config_class = PpoConfig
     uses_replay = False
 
+    def make_actor(self) -> nn.Module:
+        return make_stochastic_actor(self.layout, self.action_spec, self.config.model, self.actor_kind)
+
+    def make_value(self) -> nn.Module:
+        return make_value_network(self.layout, self.config.model, self.actor_kind)
+
     def build(self) -> None:
-        algo, model = self.algo, self.config.model
-        self.actor = make_stochastic_actor(self.layout, self.action_spec, model, self.actor_kind).to(self.device)
+        algo = self.algo
+        self.actor = self.make_actor().to(self.device)
         self.collector_policy = self.eval_policy = self.actor
-        critic = make_value_network(self.layout, model, self.actor_kind).to(self.device)
+        critic = self.make_value().to(self.device)
         self.advantage = GAE(
             gamma=algo.gamma, lmbda=algo.gae_lambda, value_network=critic, average_gae=False, device=self.device
         )
@@ -80,6 +87,7 @@ class Ppo(Algorithm):
             loss_critic_type="l2",
             normalize_advantage=algo.normalize_advantage,
         )
+        self.set_keys()
         self.compute_losses = self.compile_loss(self.loss_module)
         keys = self.loss_module.tensor_keys
         self.update_keys = sorted(
@@ -87,6 +95,13 @@ class Ppo(Algorithm):
             | {keys.advantage, keys.value_target, keys.value},
             key=str,
         )
+
+    def set_keys(self) -> None:
+        """Point the advantage and the loss at the env's keys (the defaults: a single UAV's)."""
+
+    def prepare(self, batch: TensorDictBase) -> TensorDictBase:
+        """The collected batch as the advantage and the loss read it."""
+        return batch
 
     def param_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
         return {"policy": (self.loss_module.parameters(), self.algo.lr)}  # actor and critic, one Adam
@@ -103,6 +118,7 @@ class Ppo(Algorithm):
         """Advantages of the rollout ``batch``, then ``epochs`` passes of minibatch updates."""
         algo = self.algo
         self.frames += batch.numel()
+        batch = self.prepare(batch)
         with torch.no_grad():
             self.advantage(batch)
         # Only what the loss reads: indexing every env metric and the whole "next" step for each

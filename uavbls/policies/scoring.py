@@ -16,6 +16,8 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from uavbls.envs import physics, unwrap
+from uavbls.envs.fleet import FleetEnv
+from uavbls.policies.fleet import make_fleet_baseline
 from uavbls.policies.registry import make_baseline
 
 # Per-episode metric → how it is reduced over the slots of an episode.
@@ -39,12 +41,12 @@ def rollout(env: EnvBase, policy, *, seed: int) -> TensorDictBase:
         return env.rollout(horizon, policy=policy, break_when_any_done=False)
 
 
-def slot_reward(step: TensorDictBase) -> torch.Tensor:
-    """Each slot's reward, [..., T]: the env's ``reward``, or for a fleet the mean of its UAVs'
-    ``("agents", "reward")`` (with ``env.fleet.reward=team`` every UAV's, the fleet's eq. 11)."""
+def team_value(step: TensorDictBase, key: str = "reward") -> torch.Tensor:
+    """``step[key]`` without its trailing unit dim, [...]; for a fleet the mean of its UAVs'
+    ``("agents", key)`` (with ``env.fleet.reward=team`` each UAV's reward is the fleet's eq. 11)."""
     if "agents" in step.keys():
-        return step["agents", "reward"].squeeze(-1).mean(dim=-1)
-    return step["reward"].squeeze(-1)
+        return step["agents", key].squeeze(-1).mean(dim=-1)
+    return step[key].squeeze(-1)
 
 
 def episode_metrics(trajectory: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -52,7 +54,7 @@ def episode_metrics(trajectory: TensorDictBase) -> dict[str, torch.Tensor]:
     nxt = trajectory["next"]
     out = {}
     for key, reduction in EPISODE_METRICS.items():
-        values = slot_reward(nxt) if key == "episode_reward" else nxt[key]
+        values = team_value(nxt) if key == "episode_reward" else nxt[key]
         out[key] = values.sum(-1) if reduction == "sum" else values[..., -1]
     return out
 
@@ -74,7 +76,8 @@ def trajectory_record(env: EnvBase, trajectory: TensorDictBase, row: int = 0) ->
     start = base.start_m.tolist()
     return {
         "uav_position_m": [start, *nxt["uav_position"].tolist()],
-        "tx_power_W": nxt["tx_power_W"].tolist(),
+        # a fleet's per UAV (T, K); one UAV's (T,)
+        "tx_power_W": (nxt["agents", "tx_power_W"] if "agents" in nxt.keys() else nxt["tx_power_W"]).tolist(),
         "sensor_position_m": base.sensor_xy_m[row].tolist(),
         "collected_bits_per_sensor": nxt["collected_bits"].sum(0).tolist(),
         "area_m": base.area_m.tolist(),
@@ -106,8 +109,15 @@ def reference_summaries(env: EnvBase, *, seed: int, planner: bool = False) -> di
     layouts too: the Tour plans each episode's own map); ``planner`` adds the model-predictive
     planner (``uavbls.policies.planner`` at its defaults), which costs far more than the others."""
 
-    policies = [*REFERENCE_POLICIES, *([("mpc", "mpc", {})] if planner else [])]
-    return {label: evaluate(env, make_baseline(name, env, **kwargs), seed=seed)[0] for label, name, kwargs in policies}
+    if isinstance(unwrap(env), FleetEnv):  # the fleet's own: the split Tour, Greedy with claimed targets
+        make = make_fleet_baseline
+        policies = [(label, name, kwargs if name == "random" else {}) for label, name, kwargs in REFERENCE_POLICIES]
+        if planner:
+            raise ValueError("planner=true is not available for a fleet yet (env.n_uavs > 1 or a fleet learner)")
+    else:
+        make = make_baseline
+        policies = [*REFERENCE_POLICIES, *([("mpc", "mpc", {})] if planner else [])]
+    return {label: evaluate(env, make(name, env, **kwargs), seed=seed)[0] for label, name, kwargs in policies}
 
 
 def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:

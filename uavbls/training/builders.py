@@ -17,10 +17,11 @@ from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, RewardSum, TransformedEnv
 
-from uavbls.algos import Algorithm, get_algorithm
+from uavbls.algos import FLEET_ALGORITHMS, Algorithm, get_algorithm
 from uavbls.config.schema import Config
 from uavbls.config.validation import ConfigError, first_line
 from uavbls.envs import ObservationLayout, UavBlsEnv, unwrap
+from uavbls.envs.fleet import GROUP, FleetEnv
 from uavbls.models.networks import history_length, observation_width
 
 ACTION_DIM = 3  # (a^x, a^y, P_w), the env's action (eq. 10)
@@ -73,6 +74,17 @@ class Choices:
 def resolve_choices(config: Config) -> Choices:
     algorithm = get_algorithm(config.algo.name)
     actor = algorithm.default_actor if config.model.actor == "auto" else config.model.actor
+    multi_agent = getattr(algorithm, "multi_agent", False)
+    if config.env.n_uavs > 1 and not multi_agent:
+        raise ConfigError(
+            f"env.n_uavs={config.env.n_uavs} is invalid for algo={algorithm.name}: it flies one UAV; "
+            f"a fleet trains with algo={'|'.join(FLEET_ALGORITHMS)}"
+        )
+    if multi_agent and actor != "mlp":
+        raise ConfigError(
+            f"model.actor={actor!r} is invalid for algo={algorithm.name}: the fleet learners' policy is the "
+            "shared multi-agent MLP (model.actor=mlp or auto)"
+        )
     if not algorithm.uses_replay:
         if config.replay.kind not in ("auto",):
             raise ConfigError(
@@ -86,6 +98,9 @@ def resolve_choices(config: Config) -> Choices:
 def make_env(config: Config, choices: Choices, *, batch_size: int, device: torch.device, seed: int) -> TransformedEnv:
     """The batched simulator with the transforms the networks expect: frame stacking for the
     temporal Performer, and the running episode return (``episode_reward``)."""
+    if getattr(choices.algorithm, "multi_agent", False):  # a fleet learner flies FleetEnv, at any env.n_uavs
+        fleet = FleetEnv(config.env, batch_size=batch_size, device=device, seed=seed)
+        return TransformedEnv(fleet, RewardSum(in_keys=[(GROUP, "reward")], out_keys=[(GROUP, "episode_reward")]))
     base = UavBlsEnv(config.env, batch_size=batch_size, device=device, seed=seed)
     transforms = []
     history = history_length(config.model, choices.actor)

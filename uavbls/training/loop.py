@@ -27,7 +27,14 @@ from uavbls.config.schema import to_config
 from uavbls.config.schemas import register_configs
 from uavbls.config.validation import ConfigError, first_line
 from uavbls.envs import unwrap
-from uavbls.policies.scoring import evaluate, format_summary, reference_summaries, reward_upper_bound, run_summary
+from uavbls.policies.scoring import (
+    evaluate,
+    format_summary,
+    reference_summaries,
+    reward_upper_bound,
+    run_summary,
+    team_value,
+)
 from uavbls.training.builders import (
     Choices,
     check_memory,
@@ -372,7 +379,7 @@ class Training:
         check_finite(metrics, agent, agent.frames)
         done = batch["next", "done"].squeeze(-1)
         if done.any():
-            self.last_episode_reward = batch["next", "episode_reward"][done].mean().item()
+            self.last_episode_reward = team_value(batch["next"], "episode_reward")[done].mean().item()
             metrics["train/episode_reward"] = self.last_episode_reward
         elapsed = time.perf_counter() - self.start
         metrics["time/fps"] = (agent.frames - self.start_frames) / (time.perf_counter() - self.process_start)

@@ -103,9 +103,12 @@ def plot_training_curve(
 
 
 def plot_trajectory(trajectory: dict[str, Any], path: Path, title: str = "") -> Path:
-    """UAV path over the sensor map, coloured by transmit power; sensors sized by collected data."""
+    """UAV path over the sensor map, coloured by transmit power; sensors sized by collected data.
+    A fleet's record (positions (T+1, K, 2), powers (T, K)) draws one path per UAV."""
     positions = np.asarray(trajectory["uav_position_m"])
     power = np.asarray(trajectory["tx_power_W"])
+    positions = positions.reshape(positions.shape[0], -1, 2)  # (T+1, K, 2), K = 1 for one UAV
+    power = power.reshape(power.shape[0], -1)
     sensors = np.asarray(trajectory["sensor_position_m"])
     collected = np.asarray(trajectory["collected_bits_per_sensor"])
     area_x, area_y = trajectory["area_m"]
@@ -113,11 +116,13 @@ def plot_trajectory(trajectory: dict[str, Any], path: Path, title: str = "") -> 
     from matplotlib.collections import LineCollection
 
     fig, ax = plt.subplots(figsize=(6.5, 6))
-    segments = np.stack([positions[:-1], positions[1:]], axis=1)
-    lines = LineCollection(list(segments), cmap="plasma", linewidths=2)
-    lines.set_array(power)
-    lines.set_clim(*trajectory.get("tx_power_range_W", (power.min(), power.max())))  # same scale for every policy
-    ax.add_collection(lines)
+    styles = ("solid", "dashed", "dotted", "dashdot")
+    for k in range(positions.shape[1]):
+        segments = np.stack([positions[:-1, k], positions[1:, k]], axis=1)
+        lines = LineCollection(list(segments), cmap="plasma", linewidths=2, linestyles=styles[k % len(styles)])
+        lines.set_array(power[:, k])
+        lines.set_clim(*trajectory.get("tx_power_range_W", (power.min(), power.max())))  # same scale for every policy
+        ax.add_collection(lines)
     fig.colorbar(lines, ax=ax, label="UAV transmit power [W]")
     sizes = 20 + 380 * collected / max(collected.max(), 1.0)
     ax.scatter(
@@ -129,10 +134,21 @@ def plot_trajectory(trajectory: dict[str, Any], path: Path, title: str = "") -> 
         edgecolors="k",
         label="BLS (size ∝ data collected)",
     )
-    ax.plot(*positions[0], "k^", markersize=10, label="start")
-    ax.plot(*positions[-1], "ks", markersize=8, label="end")
     horizontal = float(np.sqrt(max(trajectory["coverage_m"] ** 2 - trajectory["altitude_m"] ** 2, 0.0)))
-    ax.add_patch(plt.Circle(positions[-1], horizontal, fill=False, ls="--", color="gray", label="coverage at end"))
+    for k in range(positions.shape[1]):
+        first = k == 0  # one legend entry per kind
+        ax.plot(*positions[0, k], "k^", markersize=10, label="start" if first else None)
+        ax.plot(*positions[-1, k], "ks", markersize=8, label="end" if first else None)
+        ax.add_patch(
+            plt.Circle(
+                positions[-1, k],
+                horizontal,
+                fill=False,
+                ls="--",
+                color="gray",
+                label="coverage at end" if first else None,
+            )
+        )
     ax.set_xlim(0, area_x)
     ax.set_ylim(0, area_y)
     ax.set_aspect("equal")
