@@ -319,6 +319,7 @@ STATE_KEYS = {
 }
 STATE_KEYS["sac_pp"] = STATE_KEYS["tqc"] = STATE_KEYS["sac"]
 STATE_KEYS["mappo"] = STATE_KEYS["ippo"] = STATE_KEYS["ppo"]  # the fleet's PPOs hold PPO's state
+STATE_KEYS["masac"] = STATE_KEYS["isac"] = STATE_KEYS["sac"]
 
 
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))

@@ -368,7 +368,7 @@ def test_a_signal_saves_a_checkpoint_and_says_how_to_resume(tmp_path, signum):
 NONFINITE_MATRIX = [
     (algo, replay)
     for algo in sorted(ALGORITHMS)
-    for replay in (("uniform", "prioritized") if ALGORITHMS[algo].uses_replay else ("auto",))  # on-policy: no buffer
+    for replay in (ALGORITHMS[algo].replay_kinds if ALGORITHMS[algo].uses_replay else ("auto",))  # on-policy: no buffer
 ]
 
 

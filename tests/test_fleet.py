@@ -281,7 +281,7 @@ def test_the_bound_of_a_fleet_charges_every_uav_its_least_energy():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["mappo", "ippo"])
+@pytest.mark.parametrize("algo", ["mappo", "ippo", "masac", "isac"])
 def test_a_fleet_learner_trains_and_is_evaluated_through_the_cli(tmp_path, algo):
     import json
 
@@ -305,4 +305,15 @@ def test_a_single_uav_learner_refuses_a_fleet_by_name(compose_config):
 
     config = to_config(compose_config(["algo=sac_pp", "env.n_uavs=3"]))
     with pytest.raises(ConfigError, match=r"env\.n_uavs=3 is invalid for algo=sac_pp: .*algo=mappo\|ippo"):
+        resolve_choices(config)
+
+
+def test_the_fleet_sac_refuses_what_its_replay_cannot_do_by_name(compose_config):
+    from uavbls.config.schema import to_config
+    from uavbls.training.builders import resolve_choices
+
+    with pytest.raises(ConfigError, match=r"algo\.n_step=3 is invalid: must be 1"):
+        to_config(compose_config(["algo=masac", "algo.n_step=3"]))
+    config = to_config(compose_config(["algo=isac", "replay=prioritized"]))
+    with pytest.raises(ConfigError, match=r"replay\.kind='prioritized' is invalid for algo=isac"):
         resolve_choices(config)

@@ -8,13 +8,16 @@ from __future__ import annotations
 
 from uavbls.algos.base import AlgoConfig, Algorithm, OffPolicyAlgorithm
 from uavbls.algos.mappo import Ippo, Mappo
+from uavbls.algos.masac import Isac, Masac
 from uavbls.algos.ppo import Ppo
 from uavbls.algos.sac import Sac
 from uavbls.algos.sac_pp import SacPP
 from uavbls.algos.td3 import Td3
 from uavbls.algos.tqc import Tqc
 
-ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (SacPP, Sac, Td3, Tqc, Ppo, Mappo, Ippo)}
+ALGORITHMS: dict[str, type[Algorithm]] = {
+    cls.name: cls for cls in (SacPP, Sac, Td3, Tqc, Ppo, Mappo, Ippo, Masac, Isac)
+}
 # The multi-agent learners: they fly a fleet (uavbls.envs.fleet.FleetEnv) of any env.n_uavs.
 FLEET_ALGORITHMS = tuple(name for name, cls in ALGORITHMS.items() if getattr(cls, "multi_agent", False))
 

@@ -123,6 +123,7 @@ class Algorithm(ABC):
     default_actor: ClassVar[str] = "mlp"
     default_replay: ClassVar[str] = "uniform"
     uses_replay: ClassVar[bool] = True  # stores transitions in a replay buffer (``self.buffer``)
+    replay_kinds: ClassVar[tuple[str, ...]] = ("uniform", "prioritized")  # the buffers it can learn from
 
     actor: nn.Module  # the policy network (its FAVOR+ features get redrawn)
     collector_policy: TensorDictModule  # explores
@@ -163,6 +164,10 @@ class Algorithm(ABC):
     @abstractmethod
     def learn(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """Use one collected batch (shape [B, T]); return metrics as 0-d tensors (no host sync)."""
+
+    def prepare(self, batch: TensorDictBase) -> TensorDictBase:
+        """The collected batch as the loss reads it (the fleet learners add per-UAV done flags)."""
+        return batch
 
     def compile_loss(self, fn: Callable[..., Any]) -> Callable[..., Any]:
         """``fn`` under ``torch.compile`` when ``compile.enabled`` (``uavbls.algos.compiling``)."""
@@ -211,6 +216,7 @@ class OffPolicyAlgorithm(Algorithm):
     """Replay buffer → loss → optimizers → target update → priority update."""
 
     target_updater: SoftUpdate
+    transition_keys: ClassVar[tuple] = TRANSITION_KEYS  # what the replay buffer keeps of a step
 
     def __init__(
         self,
@@ -249,10 +255,12 @@ class OffPolicyAlgorithm(Algorithm):
 
     def store(self, batch: TensorDictBase) -> None:
         """Add a collected (B, T) batch to the replay buffer (through the n-step transform) and count its frames."""
-        transitions = batch.select(*TRANSITION_KEYS)
+        transitions = self.prepare(batch).select(*self.transition_keys)
         if self.n_step is not None:  # (B, T) in, (B, T') out: n-step rewards and steps_to_next_obs
             transitions = self.n_step(transitions)
-            transitions = None if transitions is None else transitions.select(*TRANSITION_KEYS, "steps_to_next_obs")
+            transitions = (
+                None if transitions is None else transitions.select(*self.transition_keys, "steps_to_next_obs")
+            )
         if transitions is not None and transitions.numel():
             self.buffer.extend(transitions.reshape(-1))
             self.stored += transitions.numel()

@@ -99,10 +99,6 @@ class Ppo(Algorithm):
     def set_keys(self) -> None:
         """Point the advantage and the loss at the env's keys (the defaults: a single UAV's)."""
 
-    def prepare(self, batch: TensorDictBase) -> TensorDictBase:
-        """The collected batch as the advantage and the loss read it."""
-        return batch
-
     def param_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
         return {"policy": (self.loss_module.parameters(), self.algo.lr)}  # actor and critic, one Adam
 

@@ -92,6 +92,10 @@ def resolve_choices(config: Config) -> Choices:
             )
         return Choices(algorithm, actor, "none")
     replay = algorithm.default_replay if config.replay.kind == "auto" else config.replay.kind
+    if replay not in algorithm.replay_kinds:
+        raise ConfigError(
+            f"replay.kind={replay!r} is invalid for algo={algorithm.name}: it learns from {' or '.join(algorithm.replay_kinds)} replay"
+        )
     return Choices(algorithm, actor, replay)
 
 

@@ -1,0 +1,2 @@
+# @package _global_
+# masac in the per-frame regime: SAC's schema defaults (uavbls/algos/sac.py).

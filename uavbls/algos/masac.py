@@ -1,0 +1,55 @@
+"""MASAC and ISAC for a fleet of UAVs: SAC on TorchRL's ``SACLoss`` over the ``("agents", ...)``
+keys (as BenchMARL's ``masac`` and ``isac``), every UAV's policy one shared MLP, twin Q critics
+that read every UAV's observation and action (MASAC: centralised training, decentralised
+execution) or each UAV's own (ISAC). The temperature's target entropy is per UAV (−3, the
+dimension of one UAV's action). Everything else, and every hyperparameter, is SAC's
+(``uavbls.algos.sac``); one-step returns only (``algo.n_step=1``) and uniform replay: the n-step
+window and the prioritized sum tree are per transition, not yet per fleet."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from uavbls.algos.fleet import FleetAlgorithm
+from uavbls.algos.sac import Sac, SacConfig
+from uavbls.config.validation import require
+from uavbls.models.fleet import ACTION, LOG_PROB, Q_VALUE, make_fleet_actor, make_fleet_q
+
+
+@dataclass
+class FleetSacConfig(SacConfig):
+    """SAC's fields; one-step returns only."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(self.n_step == 1, "algo.n_step", self.n_step, "must be 1 for the fleet's SAC (one-step returns)")
+
+
+class Masac(FleetAlgorithm, Sac):
+    name = "masac"
+    config_class = FleetSacConfig
+    replay_kinds = ("uniform",)
+    centralised_critic = True
+
+    def build(self) -> None:
+        model = self.config.model
+        self.actor = make_fleet_actor(self.layout, self.action_spec, model, self.n_agents).to(self.device)
+        self.collector_policy = self.eval_policy = self.actor
+        critic = make_fleet_q(
+            self.layout, self.action_spec, model, self.n_agents, centralised=self.centralised_critic
+        ).to(self.device)
+        self.loss_module = self.make_loss(critic)
+        self.loss_module.set_keys(action=ACTION, state_action_value=Q_VALUE, log_prob=LOG_PROB, **self.agent_keys())
+        self.loss_module.make_value_estimator(gamma=self.algo.gamma)
+        self.compute_losses = self.compile_loss(self.loss_module)
+
+    def temperature_kwargs(self) -> dict:
+        kwargs = super().temperature_kwargs()
+        if kwargs["target_entropy"] == "auto":  # TorchRL's "auto" would count every UAV's action: −3K
+            kwargs["target_entropy"] = -float(self.action_spec[ACTION].shape[-1])
+        return kwargs
+
+
+class Isac(Masac):
+    name = "isac"
+    centralised_critic = False
