@@ -317,3 +317,32 @@ def test_the_fleet_sac_refuses_what_its_replay_cannot_do_by_name(compose_config)
     config = to_config(compose_config(["algo=isac", "replay=prioritized"]))
     with pytest.raises(ConfigError, match=r"replay\.kind='prioritized' is invalid for algo=isac"):
         resolve_choices(config)
+
+
+# ------------------------------------------------------------------ the fleet study
+
+
+@pytest.mark.slow
+def test_the_fleet_study_keeps_every_cell_in_the_store_and_one_uav_is_the_single_tour(tmp_path):
+    import json
+
+    from conftest import REPO, run_cli
+
+    from uavbls.policies.registry import make_baseline
+    from uavbls.policies.scoring import evaluate
+
+    paths = [f"store_dir={tmp_path / 'store'}", f"out={tmp_path / 'fleet.json'}", f"figures_dir={tmp_path / 'fig'}"]
+    args = ["n_uavs=[1,2]", "n_sensors=[6]", "episodes=3", *paths]
+    result = run_cli("experiments.fleet_study", args, cwd=REPO)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((tmp_path / "fleet.json").read_text())
+    assert set(summary["cells"]["6"]) == {"1", "2"} and not summary["pending"]
+    assert len(list((tmp_path / "store").glob("*.json"))) == 6 and (tmp_path / "fig" / "fleet_paths.png").exists()
+    # K = 1 is the single UAV: the single env's Tour on the same episodes scores the same
+    single = UavBlsEnv(EnvConfig(n_sensors=6), batch_size=3, seed=0)
+    tour = evaluate(single, make_baseline("tour", single), seed=summary["eval_seed"])[0]
+    assert summary["cells"]["6"]["1"]["tour"]["reward"] == pytest.approx(tour["eval/episode_reward"], abs=1e-9)
+    again = run_cli("experiments.fleet_study", [*args, "store_only=true"], cwd=REPO)
+    assert again.returncode == 0 and json.loads((tmp_path / "fleet.json").read_text())["cells"] == summary["cells"]
+    bad = run_cli("experiments.fleet_study", ["n_uavs=[0]", *paths], cwd=REPO)
+    assert bad.returncode != 0 and "n_uavs=[0] is invalid" in bad.stderr and "Traceback" not in bad.stderr

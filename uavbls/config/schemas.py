@@ -15,6 +15,7 @@ from uavbls.config.schema import Config, EvaluateConfig, LoggerConfig, ModelConf
 from uavbls.envs.config import EnvConfig
 from uavbls.study.config import (
     Fig2Config,
+    FleetStudyConfig,
     LaunchJobConfig,
     RecipeScreenConfig,
     Sb3ReferenceConfig,
@@ -34,6 +35,7 @@ def register_configs() -> None:
     cs.store(name="sb3_reference_schema", node=Sb3ReferenceConfig)  # SB3 PPO, a study's rules (conf/sb3_reference/)
     cs.store(name="shortfall_schema", node=ShortfallConfig)  # the shortfall diagnostic (conf/shortfall/)
     cs.store(name="recipe_screen_schema", node=RecipeScreenConfig)  # the recipe screen (conf/recipe_screen/)
+    cs.store(name="fleet_study_schema", node=FleetStudyConfig)  # the fleet study (conf/fleet/)
     cs.store(name="study_job_schema", node=StudyJobConfig)
     cs.store(name="launch_job_schema", node=LaunchJobConfig)
     cs.store(group="env", name="env_schema", node=EnvConfig)

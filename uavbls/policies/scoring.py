@@ -56,6 +56,8 @@ def episode_metrics(trajectory: TensorDictBase) -> dict[str, torch.Tensor]:
     for key, reduction in EPISODE_METRICS.items():
         values = team_value(nxt) if key == "episode_reward" else nxt[key]
         out[key] = values.sum(-1) if reduction == "sum" else values[..., -1]
+    if "collisions" in nxt.keys():  # a fleet's: UAV-slots spent closer than env.fleet.min_separation_m
+        out["collisions"] = nxt["collisions"].sum(-1)
     return out
 
 

@@ -270,3 +270,36 @@ class RecipeScreenConfig:
         require(self.frames >= 1, "frames", self.frames, "must be an integer >= 1")
         require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
         require(self.jobs >= 1, "jobs", self.jobs, "must be an integer >= 1")
+
+
+@dataclass
+class FleetStudyConfig:
+    """Arguments of the fleet study (``conf/fleet/fleet_study.yaml``, which sets its paths): every
+    fleet baseline at each number of UAVs and sensors on the paper's area, on the same held-out
+    episodes, each cell a record of the store (docs/fleet.md)."""
+
+    n_uavs: list[int] = field(default_factory=lambda: [1, 2, 3, 4])  # K, the fleet sizes compared
+    n_sensors: list[int] = field(default_factory=lambda: [20, 40])  # N of each scenario
+    baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random"])  # of uavbls.policies.fleet
+    episodes: int = 16  # held-out episodes per cell (seed eval_seed, the studies' HELD_OUT_SEED)
+    eval_seed: int = HELD_OUT_SEED
+    store_dir: str = MISSING  # the study's folder of the results store (committed)
+    out: str = MISSING  # the study's summary (JSON); its figures go to figures_dir
+    figures_dir: str = MISSING
+    store_only: bool = False  # evaluate nothing: the summary from the records the store holds (the rest pending)
+
+    def __post_init__(self) -> None:
+        require(
+            len(self.n_uavs) > 0 and all(k >= 1 for k in self.n_uavs), "n_uavs", self.n_uavs, "must be integers >= 1"
+        )
+        require(
+            len(self.n_sensors) > 0 and all(n >= 1 for n in self.n_sensors),
+            "n_sensors",
+            self.n_sensors,
+            "must be integers >= 1",
+        )
+        from uavbls.policies.fleet import FLEET_BASELINES
+
+        unknown = [b for b in self.baselines if b not in FLEET_BASELINES]
+        require(not unknown, "baselines", self.baselines, f"must be among {', '.join(FLEET_BASELINES)}")
+        require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
