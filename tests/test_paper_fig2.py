@@ -314,3 +314,30 @@ def test_the_states_table_compares_each_learner_on_the_same_episodes():
     assert cells[5] == f"{paper_scores.mean() / 1000:.2f} → {rich_scores.mean() / 1000:.2f}"
     assert cells[6] == f"{paper_scores.mean() / 5:.0f} % → {rich_scores.mean() / 5:.0f} %"
     assert states_table(result(rich_scores), None, cfg)[0].startswith("The paper-state study has no record")
+
+
+def test_the_budget_test_calls_flat_only_what_stays_within_the_tolerance():
+    import dataclasses
+
+    from uavbls.report.analysis import Policy, budget_test
+    from uavbls.study.plan import compose_fig2
+
+    cfg = dataclasses.replace(compose_fig2(["profile=tiny"]), plateau_tolerance=10.0)
+    frames = [0.0, 50.0, 100.0]
+
+    def learner(pid: str, *curves: list[float]) -> Policy:
+        runs = [{"curve_frames": frames, "eval_reward": curve} for curve in curves]
+        return Policy(pid, pid, "learning", {}, {}, list(range(len(curves))), runs=runs)
+
+    tol = cfg.plateau_tolerance
+    # at 80 frames the curve [0, 40, 100] reads 40 + 60 · 30/50 = 76: the last fifth adds 24
+    rising = learner("rising", [0.0, 40.0, 100.0], [0.0, 40.0, 100.0])
+    flat = learner("flat", [0.0, 100.0, 100.0 + tol / 4], [0.0, 100.0, 100.0 - tol / 4])
+    mixed = learner("mixed", [0.0, 100.0, 100.0 + 5 * tol], [0.0, 100.0, 100.0 - 5 * tol])
+    baseline = Policy("tour", "Tour", "baseline", {}, {}, [None])
+    result = budget_test([rising, flat, mixed, baseline], cfg)["policies"]
+    assert set(result) == {"rising", "flat", "mixed"}
+    assert result["rising"]["changes"] == pytest.approx([24.0, 24.0]) and result["rising"]["verdict"] == "rising"
+    assert result["flat"]["verdict"] == "flat" and result["mixed"]["verdict"] == "unclear"
+    falling = budget_test([learner("falling", [0.0, 100.0, 50.0])], cfg)["policies"]["falling"]
+    assert falling["changes"] == pytest.approx([50.0 - 90.0]) and falling["verdict"] == "falling"

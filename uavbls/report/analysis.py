@@ -249,6 +249,42 @@ def convergence(policies: list[Policy], cfg: Fig2Config) -> dict[str, Any]:
     return out
 
 
+LAST_FIFTH = 0.8  # the budget test compares each run's end with its evaluation at this share of its frames
+
+
+def budget_test(policies: list[Policy], cfg: Fig2Config) -> dict[str, Any]:
+    """Is the budget enough? Per learning policy: each run's change of its held-out evaluation
+    reward over the last fifth of its frames (its last evaluation minus its curve at 80 % of its
+    frames, interpolated), the mean change over runs with its bootstrap interval, and the verdict:
+    ``flat`` when the whole interval lies within ±``cfg.plateau_tolerance`` (the plateau rule's
+    tolerance, in reward units), else ``rising`` or ``falling`` (the interval's side of zero) or
+    ``unclear`` (it straddles zero but reaches past the tolerance)."""
+    tolerance = cfg.plateau_tolerance
+    out: dict[str, Any] = {"tolerance": tolerance, "from_share": LAST_FIFTH, "policies": {}}
+    for p in (p for p in policies if p.kind == "learning"):
+        changes = []
+        for run in p.runs:
+            frames, reward = np.asarray(run["curve_frames"], float), np.asarray(run["eval_reward"], float)
+            if len(frames) < 2:
+                continue
+            changes.append(float(reward[-1] - np.interp(LAST_FIFTH * frames[-1], frames, reward)))
+        if not changes:
+            continue
+        interval = bootstrap_ci(
+            np.asarray(changes), confidence=cfg.confidence, n_boot=cfg.n_boot, rng=bootstrap_stream(cfg, "budget", p.id)
+        )
+        if -tolerance <= interval.low and interval.high <= tolerance:
+            verdict = "flat"
+        elif interval.low > 0:
+            verdict = "rising"
+        elif interval.high < 0:
+            verdict = "falling"
+        else:
+            verdict = "unclear"
+        out["policies"][p.id] = {"changes": changes, **as_dict(interval), "verdict": verdict}
+    return out
+
+
 def median_reach(values: list[float | None]) -> float:
     """The median over runs, a run that never reached the level counting as infinitely late."""
     return float(np.median([np.inf if v is None else v for v in values]))

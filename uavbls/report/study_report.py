@@ -8,7 +8,7 @@ from typing import Any
 import torch
 
 from uavbls.policies.scoring import reward_upper_bound
-from uavbls.report.analysis import collect, convergence, learning_curves, statistics
+from uavbls.report.analysis import budget_test, collect, convergence, learning_curves, statistics
 from uavbls.report.claims import paper_claims
 from uavbls.study.config import Fig2Config
 from uavbls.study.plan import compose_fig2, current_records, plan_runs, store_folder, study_env, typed_env
@@ -40,6 +40,7 @@ def analyse(
         "curves": curves,
         "stats": stats,
         "convergence": speed,
+        "budget_test": budget_test(policies, cfg),
         "claims": claims,
         "pending": pending,
         "overrides": overrides,

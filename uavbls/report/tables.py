@@ -86,6 +86,7 @@ def write_tables(result: dict[str, Any], cfg: Fig2Config, out_dir: Path) -> None
         "learning_curves": curves,
         **stats,
         "convergence": result["convergence"],
+        "budget_test": result["budget_test"],
         "claims": result["claims"],
         "pending": result["pending"],
         "overrides": result["overrides"],
@@ -166,6 +167,7 @@ def study_tables(result: dict[str, Any], cfg: Fig2Config) -> list[str]:
         "",
         *training_table(policies, cfg),
         *convergence_table(result["convergence"], policies),
+        *budget_table(result["budget_test"], policies),
         "The paper's claims about Fig. 2, each checked on the metric the paper states it for:",
         "",
         *claims_table(result["claims"]),
@@ -194,6 +196,28 @@ def convergence_table(speed: dict[str, Any], policies: list[Policy]) -> list[str
         auc = f"{np.mean(entry['auc']):+.1f}" if entry.get("auc") else "—"
         spread = f"{entry['seed_std']:.1f}" if entry["seed_std"] is not None else "—"
         lines.append(f"| {labels[pid]} | {entry['runs']} | " + " | ".join(cells) + f" | {auc} | {spread} |")
+    return [*lines, ""]
+
+
+def budget_table(test: dict[str, Any], policies: list[Policy]) -> list[str]:
+    """Is the budget enough? The verdict of ``uavbls.report.analysis.budget_test`` per learning policy."""
+    labels = {p.id: p.label for p in policies}
+    tolerance, share = test["tolerance"], test["from_share"]
+    lines = [
+        f"Is the budget enough? Each run's change of its held-out evaluation reward over the last "
+        f"{1 - share:.0%} of its frames (its last evaluation minus its curve at {share:.0%} of its frames), "
+        f"the mean over runs and its 95 % bootstrap interval. *flat*: the whole interval within ±{tolerance:g} "
+        "(the plateau rule's tolerance); *rising* / *falling*: the interval above / below zero; *unclear*: "
+        "neither. Only a *flat* policy is said to have converged at this budget.",
+        "",
+        "| policy | runs | change over the last fifth (mean [95 % CI]) | verdict |",
+        "|---|---|---|---|",
+    ]
+    for pid, entry in test["policies"].items():
+        lines.append(
+            f"| {labels[pid]} | {len(entry['changes'])} | {entry['estimate']:+.1f} "
+            f"[{entry['low']:+.1f}, {entry['high']:+.1f}] | {entry['verdict']} |"
+        )
     return [*lines, ""]
 
 

@@ -16,6 +16,7 @@ from uavbls.config.compose import compose_train_config
 from uavbls.config.schema import to_config
 from uavbls.study.golden import checkable_baseline_fingerprint
 from uavbls.study.plan import plan_runs
+from uavbls.study.store import defining_env
 from uavbls.training.sb3 import N_ENVS, ROLLOUT_FRAMES
 
 VARIANT = "sb3_ppo"  # its id in the study's tables and its records' names
@@ -44,7 +45,8 @@ def study_rules(cfg: Any, seed: int) -> Rules:
     composed = compose_train_config(run.overrides)
     config = to_config(composed)
     rules = Rules(
-        env=OmegaConf.to_container(composed.env, resolve=True),  # as paper_fig2's study_env has it
+        # as paper_fig2's study_env has it: an env option added later, at its default, changes no rule
+        env=defining_env(OmegaConf.to_container(composed.env, resolve=True)),
         curve_episodes=config.eval.episodes,
         curve_seed=seed + config.eval.seed_offset,
         eval_every_frames=config.train.eval_every_frames,

@@ -15,7 +15,7 @@ from uavbls.config.schemas import register_configs
 from uavbls.envs.config import EnvConfig
 from uavbls.study.config import Fig2Config
 from uavbls.study.golden import GOLDEN_FILE, read_golden
-from uavbls.study.store import read_study, run_key, stale_reason, training_commit
+from uavbls.study.store import defining_env, read_study, run_key, stale_reason, training_commit
 
 
 @dataclass
@@ -136,8 +136,9 @@ def study_env(cfg: Fig2Config, records: dict[str, dict[str, Any]]) -> dict[str, 
     record's env is checked to be it, so every policy meets the same episodes."""
     env = OmegaConf.to_container(compose_train_config(plan_runs(cfg)[0].overrides).env, resolve=True)
     assert isinstance(env, dict)
+    env = defining_env(env)  # the baselines' keys hold it: an option added at its default keys them as before
     for name, record in records.items():
-        if record["config"]["env"] != env:
+        if defining_env(record["config"]["env"]) != env:
             raise RuntimeError(f"run {name} was trained on another env than the study's; every policy must share one")
     return env
 

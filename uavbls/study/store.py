@@ -75,6 +75,12 @@ def defining_config(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
     return container
 
 
+def defining_env(env: dict[str, Any]) -> dict[str, Any]:
+    """An env config as a run's key sees it: less the ``env.`` settings of ``NEUTRAL_DEFAULTS`` at
+    their neutral value, so an env option added later, at its default, keys every record as before."""
+    return defining_config({"env": env})["env"]
+
+
 def digest(value: Any) -> str:
     """A short, stable hash of a JSON-serialisable value (keys sorted)."""
     return hashlib.sha256(json.dumps(value, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
