@@ -57,7 +57,11 @@ def main(argv: list[str] | None = None) -> None:
     for _ in range(args.rounds):
         for name, k in cases.items():
             if name == "single":
-                env, key, shape = UavBlsEnv(EnvConfig(), batch_size=args.batch, device=device), "action", (args.batch, 3)
+                env, key, shape = (
+                    UavBlsEnv(EnvConfig(), batch_size=args.batch, device=device),
+                    "action",
+                    (args.batch, 3),
+                )
             else:
                 env, key = FleetEnv(EnvConfig(n_uavs=k), batch_size=args.batch, device=device), ("agents", "action")
                 shape = (args.batch, k, 3)
@@ -82,7 +86,9 @@ def main(argv: list[str] | None = None) -> None:
         "rounds": args.rounds,
         "machine": machine_info(args.device),
         "cases": rows,
-        "ratios": {"fleet_k1 / single": rows.get("fleet_k1", {}).get("agent_slots_per_s_median", float("nan")) / single},
+        "ratios": {
+            "fleet_k1 / single": rows.get("fleet_k1", {}).get("agent_slots_per_s_median", float("nan")) / single
+        },
     }
     write_json(args.out, record)
     print(f"B = {args.batch}, {args.slots} slots, {args.rounds} rounds, {args.device}")
