@@ -277,6 +277,71 @@ def test_the_bound_of_a_fleet_charges_every_uav_its_least_energy():
     np.testing.assert_allclose(float(one - three), 2 * per_uav, rtol=1e-6)
 
 
+# ------------------------------------------------------------------ the planner over the joint action
+
+FLEET_SMALL = EnvConfig(n_sensors=6, n_uavs=2, horizon_slots=40)
+
+
+def test_the_one_uav_fleet_planner_plans_exactly_as_the_single_uav_planner():
+    from uavbls.policies.registry import make_baseline
+    from uavbls.policies.scoring import rollout
+
+    config = EnvConfig(n_sensors=6, horizon_slots=25, layout="resample")
+    single, fleet = UavBlsEnv(config, batch_size=2), FleetEnv(config, batch_size=2)
+    settings = {"horizon": 5, "samples": 6, "elites": 2}
+    for seed_policy in (None, "tour"):
+        one = rollout(single, make_baseline("mpc", single, seed_policy=seed_policy, **settings), seed=4)
+        many = rollout(fleet, make_baseline("mpc", fleet, seed_policy=seed_policy, **settings), seed=4)
+        assert torch.equal(one["action"], many["agents", "action"][:, :, 0]), seed_policy
+        assert torch.equal(one["next", "reward"], many["next", "agents", "reward"][:, :, 0]), seed_policy
+
+
+def test_the_fleet_planner_on_the_true_future_with_only_the_split_tour_to_choose_flies_the_split_tour():
+    """Its planning fleet simulates the evaluated episodes exactly: with hindsight, no noise and the
+    split Tour carrying every candidate to the end, the joint plan is the split Tour's own."""
+    from uavbls.policies.registry import make_baseline
+    from uavbls.policies.scoring import rollout
+
+    env = FleetEnv(FLEET_SMALL, batch_size=3, seed=0)
+    tour = rollout(env, make_baseline("tour", env), seed=11)
+    planner = make_baseline(
+        "mpc",
+        env,
+        seed_policy="tour",
+        horizon=6,
+        samples=2,
+        iterations=1,
+        elites=1,
+        noise_std=0.0,
+        tail=40,
+        hindsight=True,
+    )
+    planned = rollout(env, planner, seed=11)
+    assert planned["agents", "action"].shape == tour["agents", "action"].shape == (3, 40, 2, 3)
+    torch.testing.assert_close(planned["agents", "action"], tour["agents", "action"])
+    torch.testing.assert_close(planned["next", "agents", "reward"], tour["next", "agents", "reward"])
+
+
+def test_the_fleet_rollout_planner_on_the_true_future_improves_on_the_split_tour():
+    from uavbls.policies.registry import make_baseline
+    from uavbls.policies.scoring import evaluate
+
+    env = FleetEnv(FLEET_SMALL, batch_size=3, seed=0)
+    tour = evaluate(env, make_baseline("tour", env), seed=11)[1]["episode_reward"]
+    settings = {"seed_policy": "tour", "horizon": 6, "samples": 12, "iterations": 2, "tail": 40, "noise_std": 0.3}
+    planned = evaluate(env, make_baseline("mpc", env, **settings, hindsight=True), seed=11)[1]["episode_reward"]
+    # the rollout algorithm on the true future never does worse than its base policy, episode by episode
+    assert all(p >= t - 1e-3 for p, t in zip(planned, tour, strict=True)) and sum(planned) > sum(tour) + 1.0
+
+
+def test_the_planner_is_in_a_fleets_reference_table_on_request():
+    from uavbls.policies.scoring import reference_summaries
+
+    env = FleetEnv(EnvConfig(n_sensors=4, n_uavs=2, horizon_slots=6), batch_size=2, seed=0)
+    assert set(reference_summaries(env, seed=1)) == {"random", "greedy_full", "tour"}
+    assert set(reference_summaries(env, seed=1, planner=True)) == {"random", "greedy_full", "tour", "mpc"}
+
+
 # ------------------------------------------------------------------ fleet learners through the CLI
 
 
@@ -332,7 +397,7 @@ def test_the_fleet_study_keeps_every_cell_in_the_store_and_one_uav_is_the_single
     from uavbls.policies.scoring import evaluate
 
     paths = [f"store_dir={tmp_path / 'store'}", f"out={tmp_path / 'fleet.json'}", f"figures_dir={tmp_path / 'fig'}"]
-    args = ["n_uavs=[1,2]", "n_sensors=[6]", "episodes=3", *paths]
+    args = ["n_uavs=[1,2]", "n_sensors=[6]", "episodes=3", "baselines=[tour,greedy,random]", *paths]
     result = run_cli("experiments.fleet_study", args, cwd=REPO)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((tmp_path / "fleet.json").read_text())

@@ -18,6 +18,11 @@ action of the best sequence found and keeps the rest, shifted, as the next slot'
   and its sequence is a candidate and the first plan; planning on top of a learned policy is one
   argument.
 
+- **Fleets:** on a :class:`~uavbls.envs.fleet.FleetEnv` a candidate is the joint action of all K
+  UAVs (``("agents", "action")`` ``[K, 3]`` per slot), scored by the fleet's team reward, and the
+  seed policy is a fleet baseline (``"tour"``: the split Tour); with K = 1 it plans exactly as on
+  the single-UAV env.
+
 It reports its decision-time compute: ``slots_simulated`` and ``seconds`` over ``decisions``.
 """
 
@@ -30,8 +35,10 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from uavbls.config.validation import Choice, convert_choices
+from uavbls.envs.fleet import GROUP, FleetEnv
 from uavbls.envs.uav_bls import SimulatorState, UavBlsEnv, unwrap
 from uavbls.policies.baselines import BaselinePolicy, make_heuristic
+from uavbls.policies.fleet import make_fleet_baseline
 
 
 class PlanMethod(Choice):
@@ -82,12 +89,20 @@ class MpcPolicy(BaselinePolicy):
 
     def __init__(self, env, seed_policy: str | object | None = None, **settings):
         super().__init__(env)
+        self.env = unwrap(env)
+        # A fleet's candidate is the joint action of its K UAVs; one UAV's, its three components.
+        fleet = isinstance(self.env, FleetEnv)
+        self.action_key = (GROUP, "action") if fleet else "action"
+        self.observation_key = (GROUP, "observation") if fleet else "observation"
+        self.action_shape: tuple[int, ...] = (self.env.n_uavs, 3) if fleet else (3,)
+        self._heuristic = make_fleet_baseline if fleet else make_heuristic
+        self.in_keys = [self.observation_key]
+        self.out_keys = [self.action_key]
         custom = seed_policy if seed_policy is not None and not isinstance(seed_policy, str) else None
         self.settings = MpcConfig(seed_policy="custom" if custom is not None else seed_policy, **settings)
         if isinstance(seed_policy, str):  # the seed's progress (the Tour's next stop) is carried with the episode
-            keys = make_heuristic(seed_policy, env).out_keys
-            self.out_keys = ["action", *(k for k in keys if k != "action")]
-        self.env = unwrap(env)
+            keys = self._heuristic(seed_policy, env).out_keys
+            self.out_keys = [self.action_key, *(k for k in keys if k != self.action_key)]
         self._custom_seed = custom
         self._rng = torch.Generator(device=self.device).manual_seed(self.settings.seed)
         self._plan: torch.Tensor | None = None
@@ -112,14 +127,14 @@ class MpcPolicy(BaselinePolicy):
     # ------------------------------------------------------------------ pieces
     def _envs(self, episodes: int) -> tuple[UavBlsEnv, UavBlsEnv]:
         if self._sim is None or self._sim.batch_size[0] != episodes * self.settings.samples:
-            config = self.env.config
-            self._sim = UavBlsEnv(config, batch_size=episodes * self.settings.samples, device=self.device)
-            self._seed_sim = UavBlsEnv(config, batch_size=episodes, device=self.device)
+            config, simulator = self.env.config, type(self.env)  # a fleet plans on a fleet
+            self._sim = simulator(config, batch_size=episodes * self.settings.samples, device=self.device)
+            self._seed_sim = simulator(config, batch_size=episodes, device=self.device)
             if self._custom_seed is not None:
                 self._seed = self._tail_policy = self._custom_seed
             elif self.settings.seed_policy is not None:
-                self._seed = make_heuristic(self.settings.seed_policy, self._seed_sim)
-                self._tail_policy = make_heuristic(self.settings.seed_policy, self._sim)
+                self._seed = self._heuristic(self.settings.seed_policy, self._seed_sim)
+                self._tail_policy = self._heuristic(self.settings.seed_policy, self._sim)
         assert self._seed_sim is not None
         return self._sim, self._seed_sim
 
@@ -133,13 +148,24 @@ class MpcPolicy(BaselinePolicy):
 
     def _smooth_noise(self, episodes: int) -> torch.Tensor:
         s = self.settings
-        white = torch.randn(episodes, s.samples, s.horizon, 3, generator=self._rng, device=self.device)
+        white = torch.randn(episodes, s.samples, s.horizon, *self.action_shape, generator=self._rng, device=self.device)
         rho, scale = s.noise_smoothing, (1.0 - s.noise_smoothing**2) ** 0.5
         noise = torch.empty_like(white)
         noise[:, :, 0] = white[:, :, 0]
         for t in range(1, s.horizon):
             noise[:, :, t] = rho * noise[:, :, t - 1] + scale * white[:, :, t]
         return noise * s.noise_std
+
+    def _broadcast(self, mask: torch.Tensor) -> torch.Tensor:
+        """``mask`` with one trailing unit dim per action dim, to select whole actions."""
+        return mask.view(*mask.shape, *(1,) * len(self.action_shape))
+
+    def _team_reward(self, step: TensorDictBase) -> torch.Tensor:
+        """A step's reward per row: one UAV's, or the mean of a fleet's UAVs' (with the team reward
+        each UAV's is the fleet's eq. 11)."""
+        if self.action_key == "action":
+            return step["reward"].squeeze(-1)
+        return step[GROUP, "reward"].squeeze(-1).mean(dim=-1)
 
     def _returns(
         self,
@@ -154,10 +180,10 @@ class MpcPolicy(BaselinePolicy):
         the episode's end count 0). The seed policy shadows every candidate from the start, so
         its progress (the Tour's next stop) is where that candidate left it; a candidate of
         length 0 is exactly the seed policy, and the shifted best plan exactly its continuation."""
-        episodes, samples, horizon, _ = actions.shape
+        episodes, samples, horizon = actions.shape[:3]
         rows = episodes * samples
         sim.load_state(state.fork(samples))
-        flat, own = actions.reshape(rows, horizon, 3), lengths.reshape(rows)
+        flat, own = actions.reshape(rows, horizon, *self.action_shape), lengths.reshape(rows)
         total = torch.zeros(rows, device=self.device)
         taken = flat.clone()
         shadow = self._tail_policy
@@ -167,7 +193,7 @@ class MpcPolicy(BaselinePolicy):
                 td.set(
                     "baseline", progress.apply(lambda x: x.repeat_interleave(samples, dim=0), batch_size=sim.batch_size)
                 )
-            td.set("observation", sim.observe())
+            td.set(self.observation_key, sim.observe())
             td.set("pending_bits", sim.queue_bits.clone())
         simulated = 0
         for t in range(horizon + (self.settings.tail if shadow is not None else 0)):
@@ -176,19 +202,20 @@ class MpcPolicy(BaselinePolicy):
                 break
             if shadow is not None:
                 td = shadow(td)
-                action = td["action"] if t >= horizon else torch.where((t < own)[:, None], flat[:, t], td["action"])
+                seeded = td.get(self.action_key)
+                action = seeded if t >= horizon else torch.where(self._broadcast(t < own), flat[:, t], seeded)
             else:
                 action = flat[:, t]
             if t < horizon:
                 taken[:, t] = action
-            out = sim._step(TensorDict({"action": action}, batch_size=sim.batch_size))
-            total += out["reward"].squeeze(-1) * alive
+            out = sim._step(TensorDict({self.action_key: action}, batch_size=sim.batch_size))
+            total += self._team_reward(out) * alive
             simulated += 1
             if shadow is not None:
-                td.set("observation", out["observation"])
+                td.set(self.observation_key, out.get(self.observation_key))
                 td.set("pending_bits", out["pending_bits"])
         self.slots_simulated += rows * simulated
-        return total.view(episodes, samples), taken.view(episodes, samples, horizon, 3)
+        return total.view(episodes, samples), taken.view(episodes, samples, horizon, *self.action_shape)
 
     def _seed_plan(self, td: TensorDictBase, state: SimulatorState) -> torch.Tensor:
         """The seed policy's own actions over the horizon from here, and its progress in ``td``."""
@@ -197,16 +224,16 @@ class MpcPolicy(BaselinePolicy):
         policy_td = self._seed(td.clone())
         if "baseline" in policy_td.keys():  # a baseline's progress (the Tour's stop) follows the real episode
             td.set("baseline", policy_td.get("baseline").clone())
-        actions = [policy_td["action"]]
+        actions = [policy_td.get(self.action_key)]
         for _ in range(1, self.settings.horizon):
-            out = seed_sim._step(TensorDict({"action": actions[-1]}, batch_size=seed_sim.batch_size))
+            out = seed_sim._step(TensorDict({self.action_key: actions[-1]}, batch_size=seed_sim.batch_size))
             policy_td = policy_td.clone()
-            policy_td.set("observation", out["observation"])
+            policy_td.set(self.observation_key, out.get(self.observation_key))
             policy_td.set("pending_bits", out["pending_bits"])
             policy_td = self._seed(policy_td)
-            actions.append(policy_td["action"])
+            actions.append(policy_td.get(self.action_key))
         self.slots_simulated += td.batch_size[0] * self.settings.horizon
-        return torch.stack(actions, dim=1).clamp(-1.0, 1.0)  # (E, H, 3)
+        return torch.stack(actions, dim=1).clamp(-1.0, 1.0)  # (E, H, *action_shape)
 
     # ------------------------------------------------------------------ one decision
     def forward(self, td: TensorDictBase) -> TensorDictBase:
@@ -226,7 +253,8 @@ class MpcPolicy(BaselinePolicy):
             if self._plan is None:
                 self._plan, self._plan_length = first_plan, 0
         if self._plan is None:
-            self._plan, self._plan_length = torch.zeros(episodes, s.horizon, 3, device=self.device), s.horizon
+            self._plan = torch.zeros(episodes, s.horizon, *self.action_shape, device=self.device)
+            self._plan_length = s.horizon
         mean = self._plan
         lengths = torch.full((episodes, s.samples), s.horizon, device=self.device)
         lengths[:, 0] = self._plan_length  # the shifted best plan, its last slot the seed's: its exact continuation
@@ -243,18 +271,18 @@ class MpcPolicy(BaselinePolicy):
             top_value, top = values.max(dim=1)
             improved = top_value > best_value
             best_value = torch.where(improved, top_value, best_value)
-            best = torch.where(improved[:, None, None], taken[torch.arange(episodes), top], best)
+            best = torch.where(self._broadcast(improved[:, None]), taken[torch.arange(episodes), top], best)
             if s.method == "cem":
-                elite = values.topk(s.elites, dim=1).indices
-                mean = taken.gather(1, elite[:, :, None, None].expand(-1, -1, s.horizon, 3)).mean(dim=1)
+                elite = self._broadcast(values.topk(s.elites, dim=1).indices[:, :, None])
+                mean = taken.gather(1, elite.expand(-1, -1, s.horizon, *self.action_shape)).mean(dim=1)
             else:
                 spread = values.std(dim=1, keepdim=True).clamp_min(1e-6)
                 weights = torch.softmax((values - values.max(dim=1, keepdim=True).values) / (s.temperature * spread), 1)
-                mean = (weights[:, :, None, None] * taken).sum(dim=1)
+                mean = (self._broadcast(weights[:, :, None]) * taken).sum(dim=1)
         # Execute the best sequence's first action; keep the rest, shifted, as the next plan.
         self._plan = torch.cat([best[:, 1:], best[:, -1:]], dim=1)
         self._plan_length = s.horizon - 1 if seeded else s.horizon
         self.decisions += 1
         self.seconds += time.perf_counter() - start
-        td.set("action", best[:, 0])
+        td.set(self.action_key, best[:, 0])
         return td

@@ -17,8 +17,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from uavbls.envs import physics, unwrap
 from uavbls.envs.fleet import FleetEnv
-from uavbls.policies.fleet import make_fleet_baseline
-from uavbls.policies.registry import make_baseline
+from uavbls.policies.registry import PLANNER, make_baseline
 
 # Per-episode metric → how it is reduced over the slots of an episode.
 EPISODE_METRICS = {
@@ -111,15 +110,12 @@ def reference_summaries(env: EnvBase, *, seed: int, planner: bool = False) -> di
     layouts too: the Tour plans each episode's own map); ``planner`` adds the model-predictive
     planner (``uavbls.policies.planner`` at its defaults), which costs far more than the others."""
 
-    if isinstance(unwrap(env), FleetEnv):  # the fleet's own: the split Tour, Greedy with claimed targets
-        make = make_fleet_baseline
-        policies = [(label, name, kwargs if name == "random" else {}) for label, name, kwargs in REFERENCE_POLICIES]
-        if planner:
-            raise ValueError("planner=true is not available for a fleet yet (env.n_uavs > 1 or a fleet learner)")
-    else:
-        make = make_baseline
-        policies = [*REFERENCE_POLICIES, *([("mpc", "mpc", {})] if planner else [])]
-    return {label: evaluate(env, make(name, env, **kwargs), seed=seed)[0] for label, name, kwargs in policies}
+    policies = list(REFERENCE_POLICIES)
+    if isinstance(unwrap(env), FleetEnv):  # the fleet's own: the split Tour, Greedy with claimed targets (P_max)
+        policies = [(label, name, kwargs if name == "random" else {}) for label, name, kwargs in policies]
+    if planner:  # for a fleet, over the joint action
+        policies.append(("mpc", PLANNER, {}))
+    return {label: evaluate(env, make_baseline(name, env, **kwargs), seed=seed)[0] for label, name, kwargs in policies}
 
 
 def reward_upper_bound(config, generated_bits: torch.Tensor) -> torch.Tensor:

@@ -280,7 +280,8 @@ class FleetStudyConfig:
 
     n_uavs: list[int] = field(default_factory=lambda: [1, 2, 3, 4])  # K, the fleet sizes compared
     n_sensors: list[int] = field(default_factory=lambda: [20, 40])  # N of each scenario
-    baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random"])  # of uavbls.policies.fleet
+    # of uavbls.policies.registry.FLEET_POLICIES: the fleet baselines and the planner over the joint action
+    baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random", "mpc"])
     episodes: int = 16  # held-out episodes per cell (seed eval_seed, the studies' HELD_OUT_SEED)
     eval_seed: int = HELD_OUT_SEED
     store_dir: str = MISSING  # the study's folder of the results store (committed)
@@ -298,8 +299,8 @@ class FleetStudyConfig:
             self.n_sensors,
             "must be integers >= 1",
         )
-        from uavbls.policies.fleet import FLEET_BASELINES
+        from uavbls.policies.registry import FLEET_POLICIES
 
-        unknown = [b for b in self.baselines if b not in FLEET_BASELINES]
-        require(not unknown, "baselines", self.baselines, f"must be among {', '.join(FLEET_BASELINES)}")
+        unknown = [b for b in self.baselines if b not in FLEET_POLICIES]
+        require(not unknown, "baselines", self.baselines, f"must be among {', '.join(FLEET_POLICIES)}")
         require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")

@@ -1,9 +1,11 @@
-"""The fleet study's cells (docs/fleet.md): every fleet baseline at K UAVs and N sensors on the
-same held-out episodes, each a record of the results store, and the reward bound of that fleet.
+"""The fleet study's cells (docs/fleet.md): every fleet baseline and the planner at K UAVs and N
+sensors on the same held-out episodes, each a record of the results store, and the reward bound of
+that fleet.
 
-A cell's record is kept while its key stands: the env's config, the baseline, the episodes and a
-fingerprint of the fleet baselines' behaviour (:func:`fleet_baseline_fingerprint`, computed here
-on a tiny fleet: a change to the fleet env or its baselines remakes every cell)."""
+A cell's record is kept while its key stands: the env's config, the baseline (the planner's full
+settings), the episodes and a fingerprint of the fleet policies' behaviour
+(:func:`fleet_baseline_fingerprint`, computed here on a tiny fleet: a change to the fleet env, a
+fleet baseline or the planner remakes every cell)."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import torch
 
 from uavbls.envs.config import EnvConfig
 from uavbls.envs.fleet import FleetEnv
-from uavbls.policies.fleet import FLEET_BASELINES, make_fleet_baseline
+from uavbls.policies.registry import FLEET_POLICIES, make_baseline
 from uavbls.policies.scoring import collected_share, evaluate, reward_upper_bound
 from uavbls.study.store import current_or_make, digest
 
@@ -24,10 +26,13 @@ log = logging.getLogger("uavbls.study.fleet")
 
 
 def fleet_baseline_fingerprint() -> str:
-    """Every fleet baseline's per-episode numbers on a tiny fleet of two: a change to the fleet env
-    or a fleet baseline moves it."""
+    """Every fleet policy's per-episode numbers on a tiny fleet of two (the planner on a short
+    horizon): a change to the fleet env, a fleet baseline or the planner moves it."""
     env = FleetEnv(EnvConfig(n_sensors=6, n_uavs=2, horizon_slots=30), batch_size=2, seed=0)
-    return digest({name: evaluate(env, make_fleet_baseline(name, env), seed=1)[1] for name in FLEET_BASELINES})
+    settings = {"mpc": {"samples": 8, "horizon": 5, "seed_policy": "tour"}}
+    return digest(
+        {name: evaluate(env, make_baseline(name, env, **settings.get(name, {})), seed=1)[1] for name in FLEET_POLICIES}
+    )
 
 
 def cell_name(baseline: str, n_uavs: int, n_sensors: int) -> str:
@@ -49,11 +54,20 @@ def cell_record(
     k, n = env_config.n_uavs, env_config.n_sensors
     name = cell_name(baseline, k, n)
     config = dataclasses.asdict(env_config)
-    key = digest({"env": config, "baseline": baseline, "eval_seed": eval_seed, "episodes": episodes})
+    env = FleetEnv(env_config, batch_size=episodes, seed=0)
+    settings = getattr(make_baseline(baseline, env), "settings", None)  # the planner's: its defaults key its cells
+    key = digest(
+        {
+            "env": config,
+            "baseline": baseline,
+            "eval_seed": eval_seed,
+            "episodes": episodes,
+            **({"settings": dataclasses.asdict(settings)} if settings is not None else {}),
+        }
+    )
 
     def evaluated() -> dict[str, Any]:
-        env = FleetEnv(env_config, batch_size=episodes, seed=0)
-        summary, per_episode, trajectory = evaluate(env, make_fleet_baseline(baseline, env), seed=eval_seed)
+        summary, per_episode, trajectory = evaluate(env, make_baseline(baseline, env), seed=eval_seed)
         bound = reward_upper_bound(env_config, torch.tensor(per_episode["generated_bits"]))
         log.info("evaluated %s: episode reward %.2f", name, summary["eval/episode_reward"])
         return {
