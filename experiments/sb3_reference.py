@@ -64,11 +64,12 @@ from uavbls.config.schema import to_config
 from uavbls.config.schemas import register_configs
 from uavbls.config.validation import ConfigError, first_line
 from uavbls.envs import UavBlsEnv
+from uavbls.envs.config import env_config_from_dict
 from uavbls.policies.scoring import evaluate, reference_summaries
 from uavbls.study.config import Fig2Config, Sb3ReferenceConfig
 from uavbls.study.external import VARIANT, Rules, study_rules
 from uavbls.study.golden import baseline_fingerprint
-from uavbls.study.plan import compose_fig2, store_folder, typed_env
+from uavbls.study.plan import compose_fig2, store_folder
 from uavbls.study.store import (
     code_commit,
     current_or_make,
@@ -190,7 +191,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
     from stable_baselines3.common.callbacks import BaseCallback
 
     torch.set_num_threads(1)
-    env_config = typed_env(rules.env)
+    env_config = env_config_from_dict(rules.env)
     model = sb3_model(VARIANT, env_config, seed)
     policy = sb3_eval_policy(model)
     curve_env = UavBlsEnv(env_config, batch_size=rules.curve_episodes, seed=seed)
@@ -283,7 +284,7 @@ def train_and_score(study: str, rules: Rules, seed: int, key: str, work_dir: Pat
 def held_out_evaluation(rules: Rules, policy):
     """``policy`` on the study's held-out episodes, as its baselines are scored: (summary,
     per-episode values, trajectory of episode 0)."""
-    env = UavBlsEnv(typed_env(rules.env), batch_size=rules.held_out_episodes, seed=0)
+    env = UavBlsEnv(env_config_from_dict(rules.env), batch_size=rules.held_out_episodes, seed=0)
     return evaluate(env, policy, seed=rules.held_out_seed)
 
 

@@ -362,6 +362,11 @@ def test_a_fleet_learner_trains_and_is_evaluated_through_the_cli(tmp_path, algo)
     assert (run_dir / "plots" / "trajectory.png").exists()
     again = run_cli("uavbls.evaluate", [f"run_dir={run_dir}", "episodes=2", "seed=5"], cwd=REPO)
     assert again.returncode == 0, again.stderr[-3000:]
+    if algo == "mappo":  # its MLPs read the other UAVs as a fixed-width vector: another K is refused by name
+        other = run_cli("uavbls.evaluate", [f"run_dir={run_dir}", "episodes=2", "env.n_uavs=3"], cwd=REPO)
+        assert other.returncode != 0 and "Traceback" not in other.stderr
+        assert "env.n_uavs=3 differs from env.n_uavs=2" in other.stderr, other.stderr[-2000:]
+        assert not (run_dir / "evaluation_n_uavs=3").exists()
 
 
 def test_a_single_uav_learner_refuses_a_fleet_by_name(compose_config):

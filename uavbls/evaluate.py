@@ -58,6 +58,13 @@ def check_compatible(run_config: Config, actor_kind: str, checkpoint: dict[str, 
                 f"env.n_sensors={here.n_sensors} differs from env.n_sensors={trained.env.n_sensors} that {path} was "
                 f"trained with, and this policy cannot transfer: {reason}"
             )
+    trained_uavs = trained.env.get("n_uavs", 1)  # a run from before the fleet flew one UAV
+    if trained_uavs != here.n_uavs:
+        raise CheckpointError(
+            f"env.n_uavs={here.n_uavs} differs from env.n_uavs={trained_uavs} that {path} was trained with, and "
+            f"this policy cannot transfer: each UAV's network reads the other UAVs' positions as a vector of fixed "
+            f"width (2·(K−1) = {2 * (trained_uavs - 1)} inputs); evaluate it at env.n_uavs={trained_uavs}"
+        )
     for key in ("observation", "horizon_slots"):
         if trained.env[key] != here[key]:
             raise CheckpointError(

@@ -459,3 +459,13 @@ class EnvConfig:
         if self.wpt.coverage_m is not None:
             return self.wpt.coverage_m
         return self.wpt.derived_coverage_m(self.uav.tx_power_max_W)
+
+
+def env_config_from_dict(fields: dict) -> EnvConfig:
+    """An :class:`EnvConfig` from plain fields (nested groups as dicts, a record's ``config.env``),
+    checked by its schema as Hydra would: an unknown or mistyped field is an error naming it."""
+    from omegaconf import OmegaConf
+
+    typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EnvConfig), fields))
+    assert isinstance(typed, EnvConfig)
+    return typed

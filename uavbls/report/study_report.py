@@ -7,11 +7,12 @@ from typing import Any
 
 import torch
 
+from uavbls.envs.config import env_config_from_dict
 from uavbls.policies.scoring import reward_upper_bound
 from uavbls.report.analysis import budget_test, collect, convergence, learning_curves, statistics
 from uavbls.report.claims import paper_claims
 from uavbls.study.config import Fig2Config
-from uavbls.study.plan import compose_fig2, current_records, plan_runs, store_folder, study_env, typed_env
+from uavbls.study.plan import compose_fig2, current_records, plan_runs, store_folder, study_env
 from uavbls.study.records import baseline_records, external_records
 
 
@@ -26,7 +27,7 @@ def analyse(
     """Statistics, convergence measures and the paper's claims, from store records alone."""
     policies = collect(cfg, records, baselines, external_records(cfg, store_folder(cfg)))
     generated = torch.tensor(next(iter(baselines.values()))[0]["held_out"]["per_episode"]["generated_bits"])
-    bound = float(reward_upper_bound(typed_env(env_config), generated).mean())
+    bound = float(reward_upper_bound(env_config_from_dict(env_config), generated).mean())
     # The outside learners are drawn on the learners' grid, so adding one moves no curve of theirs.
     ours = [p for p in policies if p.kind != "external"]
     outside = [p for p in policies if p.kind == "external"]

@@ -12,7 +12,6 @@ from omegaconf import OmegaConf
 from uavbls.conf import CONF_DIR
 from uavbls.config.compose import compose_config, compose_train_config
 from uavbls.config.schemas import register_configs
-from uavbls.envs.config import EnvConfig
 from uavbls.study.config import Fig2Config
 from uavbls.study.golden import GOLDEN_FILE, read_golden
 from uavbls.study.store import defining_env, read_study, run_key, stale_reason, training_commit
@@ -141,13 +140,6 @@ def study_env(cfg: Fig2Config, records: dict[str, dict[str, Any]]) -> dict[str, 
         if defining_env(record["config"]["env"]) != env:
             raise RuntimeError(f"run {name} was trained on another env than the study's; every policy must share one")
     return env
-
-
-def typed_env(env_config: dict[str, Any]):
-
-    typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EnvConfig), env_config))
-    assert isinstance(typed, EnvConfig)
-    return typed
 
 
 def compose_fig2(overrides: list[str]) -> Fig2Config:

@@ -9,12 +9,12 @@ from pathlib import Path
 from typing import Any
 
 from uavbls.envs import UavBlsEnv
+from uavbls.envs.config import env_config_from_dict
 from uavbls.policies.registry import make_baseline
 from uavbls.policies.scoring import evaluate
 from uavbls.study.config import Fig2Config
 from uavbls.study.external import current
 from uavbls.study.golden import baseline_fingerprint, checkable_baseline_fingerprint
-from uavbls.study.plan import typed_env
 from uavbls.study.store import current_or_make, digest, read_record
 
 log = logging.getLogger("uavbls.study.records")
@@ -28,7 +28,7 @@ def baseline_settings(env: UavBlsEnv, name: str, kwargs: dict[str, Any]) -> dict
 
 def baseline_records(cfg: Fig2Config, env_config: dict[str, Any], store: Path, *, train: bool) -> dict[str, Any]:
     """Each baseline's record (per seed for a seeded one) on the study's held-out episodes."""
-    typed = typed_env(env_config)
+    typed = env_config_from_dict(env_config)
     fingerprint = baseline_fingerprint() if train else checkable_baseline_fingerprint()
     env = UavBlsEnv(typed, batch_size=cfg.eval_episodes, seed=0)
     results: dict[str, list[dict[str, Any]]] = {}
