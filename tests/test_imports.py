@@ -9,9 +9,12 @@ import pytest
 from conftest import REPO
 
 SCRIPT = r"""
-import importlib, pkgutil, sys
+import importlib, importlib.util, pkgutil, sys
 import uavbls
+# modules of an optional dependency, imported only where it is installed
+OPTIONAL = {"uavbls.envs.benchmarl_task": "benchmarl"}
 names = sorted(m.name for m in pkgutil.walk_packages(uavbls.__path__, "uavbls."))
+names = [n for n in names if n not in OPTIONAL or importlib.util.find_spec(OPTIONAL[n]) is not None]
 failed = []
 for order in (names, names[::-1]):
     for name in order:
