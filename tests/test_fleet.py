@@ -402,7 +402,7 @@ def test_the_fleet_study_keeps_every_cell_in_the_store_and_one_uav_is_the_single
     from uavbls.policies.scoring import evaluate
 
     paths = [f"store_dir={tmp_path / 'store'}", f"out={tmp_path / 'fleet.json'}", f"figures_dir={tmp_path / 'fig'}"]
-    args = ["n_uavs=[1,2]", "n_sensors=[6]", "episodes=3", "baselines=[tour,greedy,random]", *paths]
+    args = ["n_uavs=[1,2]", "n_sensors=[6]", "episodes=3", "baselines=[tour,greedy,random]", "learners=[]", *paths]
     result = run_cli("experiments.fleet_study", args, cwd=REPO)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((tmp_path / "fleet.json").read_text())
@@ -416,3 +416,45 @@ def test_the_fleet_study_keeps_every_cell_in_the_store_and_one_uav_is_the_single
     assert again.returncode == 0 and json.loads((tmp_path / "fleet.json").read_text())["cells"] == summary["cells"]
     bad = run_cli("experiments.fleet_study", ["n_uavs=[0]", *paths], cwd=REPO)
     assert bad.returncode != 0 and "n_uavs=[0] is invalid" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.slow
+def test_the_fleet_studys_learners_train_through_the_store_and_meet_the_baselines_episodes(tmp_path):
+    import json
+
+    from conftest import REPO, TINY, TINY_ALGO, run_cli
+
+    budget = [o for o in TINY if not o.startswith("env.")] + TINY_ALGO["ppo"]
+    work = tmp_path / "work"
+    args = [
+        "n_uavs=[2]",
+        "n_sensors=[5]",
+        "episodes=2",
+        "baselines=[tour]",
+        "learners=[mappo]",
+        "learner_cells=[[2,5]]",
+        "seeds=[0]",
+        "train_overrides=[" + ",".join(f'"{o}"' for o in budget) + "]",  # quoted: each holds '='
+        "allow_dirty=true",  # the test runs in a working tree that may hold changes
+        f"work_dir={work}",
+        f"store_dir={tmp_path / 'store'}",
+        f"out={tmp_path / 'fleet.json'}",
+        f"figures_dir={tmp_path / 'fig'}",
+    ]
+    result = run_cli("experiments.fleet_study", args, cwd=REPO)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((tmp_path / "fleet.json").read_text())
+    row = summary["learners"]["5"]["2"]["mappo"]
+    record = json.loads((tmp_path / "store" / "mappo_k2_n5_s0.json").read_text())
+    assert row["reward_per_seed"] == [record["held_out"]["metrics"]["eval/episode_reward"]] and row["seeds"] == [0]
+    assert record["frames"] == 256 and record["golden"] and record["commit"]
+    # scored on the cells' episodes: its held-out evaluation's own split Tour is the study's Tour cell
+    folder = next((work / "runs").glob("mappo_k2_n5_s0-*"))
+    scored = json.loads((folder / "evaluation" / "eval_summary.json").read_text())
+    tour = summary["cells"]["5"]["2"]["tour"]["reward"]
+    assert scored["reference_policies"]["tour"]["eval/episode_reward"] == pytest.approx(tour, abs=1e-9)
+    assert row["tour_reward"] == tour and row["seeds_above_tour"] == int(row["reward"] > tour)
+    again = run_cli("experiments.fleet_study", args, cwd=REPO)  # the record stands: nothing trains again
+    assert again.returncode == 0 and "reusing its record" in again.stderr + again.stdout
+    bad = run_cli("experiments.fleet_study", [*args, 'train_overrides=["env.n_sensors=9"]'], cwd=REPO)
+    assert bad.returncode != 0 and "train_overrides" in bad.stderr and "Traceback" not in bad.stderr

@@ -284,6 +284,16 @@ class FleetStudyConfig:
     baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random", "mpc"])
     episodes: int = 16  # held-out episodes per cell (seed eval_seed, the studies' HELD_OUT_SEED)
     eval_seed: int = HELD_OUT_SEED
+    # The learner cells: each fleet learner (uavbls.algos.FLEET_ALGORITHMS) trained once per seed at each
+    # (K, N) of learner_cells, through the study jobs and the store like a Fig. 2 run, and scored by its
+    # final policy on the cells' held-out episodes. [] trains none.
+    learners: list[str] = field(default_factory=lambda: ["masac", "mappo"])
+    learner_cells: list[list[int]] = field(default_factory=lambda: [[2, 20], [3, 20]])  # [K, N] pairs
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    train_overrides: list[str] = field(default_factory=list)  # given to every learner run (e.g. a budget)
+    work_dir: str = MISSING  # where the learner runs train and log (outside the repository)
+    jobs: int = 1  # joblib lanes for the learner runs, one torch thread each
+    allow_dirty: bool = False  # train from a tree with uncommitted changes (its records then say +dirty)
     store_dir: str = MISSING  # the study's folder of the results store (committed)
     out: str = MISSING  # the study's summary (JSON); its figures go to figures_dir
     figures_dir: str = MISSING
@@ -304,3 +314,21 @@ class FleetStudyConfig:
         unknown = [b for b in self.baselines if b not in FLEET_POLICIES]
         require(not unknown, "baselines", self.baselines, f"must be among {', '.join(FLEET_POLICIES)}")
         require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
+        from uavbls.algos import FLEET_ALGORITHMS
+
+        unknown = [name for name in self.learners if name not in FLEET_ALGORITHMS]
+        require(not unknown, "learners", self.learners, f"must be among {', '.join(FLEET_ALGORITHMS)}")
+        require(
+            all(len(cell) == 2 and cell[0] >= 1 and cell[1] >= 1 for cell in self.learner_cells),
+            "learner_cells",
+            self.learner_cells,
+            "must be [K, N] pairs of integers >= 1",
+        )
+        require(len(self.seeds) > 0 and all(s >= 0 for s in self.seeds), "seeds", self.seeds, "must be integers >= 0")
+        require(self.jobs >= 1, "jobs", self.jobs, "must be an integer >= 1")
+        require(
+            not any(o.startswith(("env.", "algo=", "seed=")) for o in self.train_overrides),
+            "train_overrides",
+            self.train_overrides,
+            "must not set env.*, algo= or seed=: the cells (learner_cells), learners and seeds set them",
+        )

@@ -15,12 +15,16 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from omegaconf import OmegaConf
 
 from uavbls.envs.config import EnvConfig
 from uavbls.envs.fleet import FleetEnv
 from uavbls.policies.registry import FLEET_POLICIES, make_baseline
 from uavbls.policies.scoring import collected_share, evaluate, reward_upper_bound
-from uavbls.study.store import current_or_make, digest
+from uavbls.study.config import FleetStudyConfig
+from uavbls.study.jobs import dispatch, write_plan
+from uavbls.study.plan import Run, build_plan
+from uavbls.study.store import current_or_make, defining_env, digest
 
 log = logging.getLogger("uavbls.study.fleet")
 
@@ -116,3 +120,77 @@ def fleet_table(records: dict[tuple[str, int, int], dict[str, Any]]) -> dict[str
             "record": record["run"],
         }
     return cells
+
+
+# ---------------------------------------------------------------------------- the learner cells
+def learner_runs(config: FleetStudyConfig) -> list[Run]:
+    """Every learner run of the study, seed-major (a study stopped part-way holds every cell's
+    first seed): ``<algo>_k<K>_n<N>_s<seed>``, trained at its learner's regime settings plus
+    ``train_overrides``."""
+    runs = []
+    for seed in config.seeds:
+        for k, n in config.learner_cells:
+            for algo in config.learners:
+                overrides = [
+                    f"algo={algo}",
+                    *config.train_overrides,
+                    f"env.n_uavs={k}",
+                    f"env.n_sensors={n}",
+                    f"seed={seed}",
+                    "logger=csv",
+                    "threads=1",
+                    "train.progress=false",
+                    "train.plots=false",
+                ]
+                runs.append(Run(algo, seed, overrides, label=f"{algo}_k{k}_n{n}"))
+    return runs
+
+
+def train_learners(config: FleetStudyConfig, runs: list[Run], store: Path) -> None:
+    """Every learner run trained or reused by its own job (``uavbls.study.jobs``), scored by its
+    final policy on the cells' held-out episodes."""
+    work = Path(config.work_dir)
+    held_out = {"episodes": config.episodes, "seed": config.eval_seed, "checkpoint": "latest"}
+    plan = build_plan(
+        "fleet_study", runs, store=store, work_dir=work, held_out=held_out, threads=1, allow_dirty=config.allow_dirty
+    )
+    plan_path = write_plan(work / "plan.json", plan)
+    log.info("dispatching %d learner runs (%d lanes)", len(runs), config.jobs)
+    dispatch(plan_path, [run.name for run in runs], launcher="joblib", jobs=config.jobs, log_path=work / "dispatch.log")
+
+
+def learner_table(runs: list[Run], records: dict[str, dict[str, Any]], cells: dict[str, Any]) -> dict[str, Any]:
+    """Each learner's cell: its held-out reward over the seeds whose records stand, and how many of
+    them beat the split Tour of the same cell (``cells``, :func:`fleet_table`) on those episodes."""
+    by_cell: dict[tuple[str, int, int], list[tuple[int, dict[str, Any]]]] = {}
+    for run in runs:
+        if run.name in records:
+            k = int(next(o for o in run.overrides if o.startswith("env.n_uavs=")).split("=")[1])
+            n = int(next(o for o in run.overrides if o.startswith("env.n_sensors=")).split("=")[1])
+            by_cell.setdefault((run.variant, k, n), []).append((run.seed, records[run.name]))
+    for (_, k, n), seeded in by_cell.items():
+        cell_env = defining_env(OmegaConf.to_container(OmegaConf.structured(EnvConfig(n_sensors=n, n_uavs=k))))
+        for _, record in seeded:
+            if defining_env(record["config"]["env"]) != cell_env:
+                raise RuntimeError(
+                    f"{record['run']} trained on another env than its cell's (K = {k}, N = {n}): a learner must meet "
+                    "the baselines' episodes"
+                )
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for (algo, k, n), seeded in sorted(by_cell.items(), key=lambda item: (item[0][2], item[0][1], item[0][0])):
+        rewards = [record["held_out"]["metrics"]["eval/episode_reward"] for _, record in seeded]
+        shares = [collected_share(record["held_out"]["metrics"]) for _, record in seeded]
+        tour = cells.get(str(n), {}).get(str(k), {}).get("tour", {}).get("reward")
+        out.setdefault(str(n), {}).setdefault(str(k), {})[algo] = {
+            "seeds": [seed for seed, _ in seeded],
+            "reward_per_seed": rewards,
+            "reward": sum(rewards) / len(rewards),
+            "reward_min": min(rewards),
+            "reward_max": max(rewards),
+            "collected_share": sum(shares) / len(shares),
+            "frames": [record["frames"] for _, record in seeded],
+            "tour_reward": tour,
+            "seeds_above_tour": None if tour is None else sum(r > tour for r in rewards),
+            "records": [record["run"] for _, record in seeded],
+        }
+    return out

@@ -65,6 +65,8 @@ SETTINGS = [
 ]
 SETTINGS_BY_ALGO = {
     "ppo": ["algo.frames_per_batch=64", "algo.minibatch_size=32", "algo.epochs=2"],
+    "mappo": ["algo.frames_per_batch=64", "algo.minibatch_size=32", "algo.epochs=2"],
+    "ippo": ["algo.frames_per_batch=64", "algo.minibatch_size=32", "algo.epochs=2"],
     "default": ["algo.frames_per_batch=32", "algo.batch_size=32", "algo.init_random_frames=64"],
 }
 OBSERVATIONS = ("paper", "rich")
