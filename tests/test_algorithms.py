@@ -38,16 +38,13 @@ def collect(config, env, agent, batches: int):
 
 
 @pytest.mark.parametrize(
-    ("algo", "actor"),
-    [
-        (algo, actor)
-        for algo in sorted(ALGORITHMS)
-        # the fleet learners' policy is the shared multi-agent MLP (their config refuses a Performer)
-        for actor in (("mlp",) if getattr(ALGORITHMS[algo], "multi_agent", False) else ("mlp", "performer"))
-    ],
+    ("algo", "actor"), [(algo, actor) for algo in sorted(ALGORITHMS) for actor in ("mlp", "performer")]
 )
 def test_algorithm_learns_with_finite_losses_and_changes_its_policy(compose_config, algo, actor):
-    config, _, env, agent = build(compose_config, algo, f"model.actor={actor}")
+    fleet = getattr(ALGORITHMS[algo], "multi_agent", False)
+    # a fleet of two; its Performer reads the sensors and the other UAV as tokens
+    extra = ["env.n_uavs=2", *(["model.tokens=sensors"] if actor == "performer" else [])] if fleet else []
+    config, _, env, agent = build(compose_config, algo, f"model.actor={actor}", *extra)
     before = [p.detach().clone() for p in agent.actor.parameters()]
     results = collect(config, env, agent, batches=4)
     metrics = {k: v for _, m in results for k, v in m.items()}

@@ -346,18 +346,21 @@ def test_the_planner_is_in_a_fleets_reference_table_on_request():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["mappo", "ippo", "masac", "isac"])
+@pytest.mark.parametrize("algo", ["mappo", "ippo", "masac", "isac", "masac-performer"])
 def test_a_fleet_learner_trains_and_is_evaluated_through_the_cli(tmp_path, algo):
     import json
 
     from conftest import REPO, run_cli, tiny_overrides
 
+    algo, _, actor = algo.partition("-")
+    actor_args = ["model.actor=performer", "model.tokens=sensors"] if actor else []
     run_dir = tmp_path / "run"
-    args = [*tiny_overrides(algo), "env.n_uavs=2", "train.plots=true", f"hydra.run.dir={run_dir}"]
+    args = [*tiny_overrides(algo), *actor_args, "env.n_uavs=2", "train.plots=true", f"hydra.run.dir={run_dir}"]
     result = run_cli("uavbls.train", args, cwd=REPO)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "eval_summary.json").read_text())
     assert summary["algo"] == algo and set(summary["reference_policies"]) == {"random", "greedy_full", "tour"}
+    assert summary["actor"] == (actor or "mlp")
     assert len(summary["trajectory"]["uav_position_m"][0]) == 2  # both UAVs' paths are recorded
     assert (run_dir / "plots" / "trajectory.png").exists()
     again = run_cli("uavbls.evaluate", [f"run_dir={run_dir}", "episodes=2", "seed=5"], cwd=REPO)
@@ -386,6 +389,56 @@ def test_the_fleet_sac_refuses_what_its_replay_cannot_do_by_name(compose_config)
         to_config(compose_config(["algo=masac", "algo.n_step=3"]))
     config = to_config(compose_config(["algo=isac", "replay=prioritized"]))
     with pytest.raises(ConfigError, match=r"replay\.kind='prioritized' is invalid for algo=isac"):
+        resolve_choices(config)
+
+
+# ------------------------------------------------------------------ the paper's Performer per UAV
+
+
+def test_fleet_tokens_are_each_sensor_and_other_uav_relative_to_the_uav_then_itself():
+    from uavbls.envs.uav_bls import ObservationLayout
+    from uavbls.models.networks import FleetTokens
+
+    layout = ObservationLayout(3, rich=False, n_uavs=3)
+    own, sensors, flags, others = [0.5, 0.25], [0.1, 0.2, 0.9, 0.8, 0.5, 0.5], [1.0, 0.0, 1.0], [0.0, 1.0, 0.75, 0.5]
+    observation = torch.tensor([own + sensors + flags + others])
+    assert observation.shape[-1] == layout.size
+    tokens = FleetTokens(layout)(observation)[0]  # (N + K, 3 + 2)
+    expected = [
+        [0.1 - 0.5, 0.2 - 0.25, 1.0, 0.0, 0.0],  # sensors: position relative to the UAV, flag, not a UAV
+        [0.9 - 0.5, 0.8 - 0.25, 0.0, 0.0, 0.0],
+        [0.5 - 0.5, 0.5 - 0.25, 1.0, 0.0, 0.0],
+        [0.0 - 0.5, 1.0 - 0.25, 0.0, 0.0, 1.0],  # the other UAVs: relative position, "another UAV"
+        [0.75 - 0.5, 0.5 - 0.25, 0.0, 0.0, 1.0],
+        [0.5, 0.25, 0.0, 1.0, 0.0],  # itself, last: its position, "is UAV"
+    ]
+    torch.testing.assert_close(tokens, torch.tensor(expected))
+
+
+def test_one_performer_policy_fits_a_fleet_of_any_size_over_any_number_of_sensors(compose_config):
+    from uavbls.config.schema import to_config
+    from uavbls.models.fleet import make_fleet_actor
+
+    model = to_config(compose_config(["algo=masac", "model.actor=performer", "model.tokens=sensors"])).model
+    actors = {}
+    for k, n in ((1, 5), (2, 5), (3, 8)):
+        env = FleetEnv(EnvConfig(n_sensors=n, n_uavs=k), batch_size=2)
+        actors[k] = (make_fleet_actor(env.layout, env.action_spec, model, k, "performer"), env)
+    trained = actors[2][0].state_dict()
+    for actor, env in actors.values():
+        actor.load_state_dict(trained)  # strict: every parameter has the same shape at every K and N
+        action = actor(env.reset())["agents", "action"]
+        assert action.shape == (2, env.n_uavs, 3) and bool(action.abs().max() <= 1.0)
+
+
+def test_a_fleet_performer_needs_sensor_tokens_by_name(compose_config):
+    from uavbls.config.schema import to_config
+    from uavbls.training.builders import resolve_choices
+
+    config = to_config(compose_config(["algo=mappo", "model.actor=performer", "model.tokens=temporal"]))
+    with pytest.raises(
+        ConfigError, match=r"model\.tokens='temporal' is invalid for algo=mappo .*model\.tokens=sensors"
+    ):
         resolve_choices(config)
 
 

@@ -19,7 +19,7 @@ class Mappo(FleetAlgorithm, Ppo):
     centralised_critic = True
 
     def make_actor(self) -> nn.Module:
-        return make_fleet_actor(self.layout, self.action_spec, self.config.model, self.n_agents)
+        return make_fleet_actor(self.layout, self.action_spec, self.config.model, self.n_agents, self.actor_kind)
 
     def make_value(self) -> nn.Module:
         return make_fleet_value(self.layout, self.config.model, self.n_agents, centralised=self.centralised_critic)

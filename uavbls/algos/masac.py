@@ -33,7 +33,9 @@ class Masac(FleetAlgorithm, Sac):
 
     def build(self) -> None:
         model = self.config.model
-        self.actor = make_fleet_actor(self.layout, self.action_spec, model, self.n_agents).to(self.device)
+        self.actor = make_fleet_actor(self.layout, self.action_spec, model, self.n_agents, self.actor_kind).to(
+            self.device
+        )
         self.collector_policy = self.eval_policy = self.actor
         critic = make_fleet_q(
             self.layout, self.action_spec, model, self.n_agents, centralised=self.centralised_critic

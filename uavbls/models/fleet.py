@@ -15,7 +15,7 @@ from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from uavbls.config.schema import ModelConfig
 from uavbls.envs.fleet import GROUP
 from uavbls.envs.uav_bls import ObservationLayout
-from uavbls.models.networks import ACTIVATIONS
+from uavbls.models.networks import ACTIVATIONS, actor_trunk
 
 OBSERVATION, ACTION = (GROUP, "observation"), (GROUP, "action")
 LOG_PROB, VALUE, Q_VALUE = (GROUP, "action_log_prob"), (GROUP, "state_value"), (GROUP, "state_action_value")
@@ -34,14 +34,20 @@ def fleet_mlp(inputs: int, outputs: int, n_agents: int, hidden: list[int], model
     )
 
 
-def make_fleet_actor(layout: ObservationLayout, action_spec, model: ModelConfig, n_agents: int) -> ProbabilisticActor:
-    """Each UAV's Tanh-Gaussian policy, one MLP shared by all: its observation → (loc, scale) →
-    TanhNormal on the action box, log-probabilities under ``("agents", "action_log_prob")``."""
+def make_fleet_actor(
+    layout: ObservationLayout, action_spec, model: ModelConfig, n_agents: int, actor_kind: str = "mlp"
+) -> ProbabilisticActor:
+    """Each UAV's Tanh-Gaussian policy, one set of parameters shared by all: its observation →
+    (loc, scale) → TanhNormal on the action box, log-probabilities under ``("agents",
+    "action_log_prob")``. ``mlp``: the multi-agent MLP; ``performer``: the paper's Performer over
+    the sensors and the other UAVs as tokens (:class:`~uavbls.models.networks.FleetTokens`), whose
+    parameters fit any number of UAVs and sensors."""
     box = action_spec[ACTION]
-    trunk = nn.Sequential(
-        fleet_mlp(layout.size, 2 * box.shape[-1], n_agents, model.actor_hidden, model, centralised=False),
-        NormalParamExtractor(scale_mapping="biased_softplus_1.0"),
-    )
+    if actor_kind == "performer":
+        body = actor_trunk(layout, model, "performer", 2 * box.shape[-1], fleet=True)  # acts on [..., K, O]
+    else:
+        body = fleet_mlp(layout.size, 2 * box.shape[-1], n_agents, model.actor_hidden, model, centralised=False)
+    trunk = nn.Sequential(body, NormalParamExtractor(scale_mapping="biased_softplus_1.0"))
     module = TensorDictModule(trunk, in_keys=[OBSERVATION], out_keys=[(GROUP, "loc"), (GROUP, "scale")])
     return ProbabilisticActor(
         module,

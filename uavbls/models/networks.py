@@ -88,9 +88,30 @@ class SensorTokens(nn.Module):
         # critic ensembles) can batch it.
         zero = torch.zeros_like(uav[..., :1])
         third = observation[..., lay.time_left] if lay.rich else zero
-        padding = zero.expand(*zero.shape[:-1], self.token_dim - 4)
+        padding = zero.expand(*zero.shape[:-1], lay.per_sensor_features + 1 - 4)
         uav_token = torch.cat([uav, third, padding, torch.ones_like(zero)], dim=-1).unsqueeze(-2)
         return torch.cat([sensor_tokens, uav_token], dim=-2)
+
+
+class FleetTokens(SensorTokens):
+    """One UAV's view in a fleet as tokens, for any K and N: its sensors (as :class:`SensorTokens`),
+    the other UAVs (position relative to it, "is another UAV" = 1) and itself last (its position,
+    time left when rich, "is UAV" = 1): (..., obs) → (..., N + K, F), F one wider than one UAV's."""
+
+    def __init__(self, layout: ObservationLayout):
+        super().__init__(layout)
+        self.token_dim = layout.per_sensor_features + 2  # + "is UAV" and "is another UAV" indicators
+
+    def forward(self, observation: Tensor) -> Tensor:
+        lay = self.layout
+        single = super().forward(observation)  # (..., N + 1, F - 1): the sensors, then this UAV
+        zero = torch.zeros_like(single[..., :1])
+        single = torch.cat([single, zero], dim=-1)  # "is another UAV" = 0 for the sensors and itself
+        uav = observation[..., lay.uav]
+        others = observation[..., lay.others].unflatten(-1, (lay.n_uavs - 1, 2)) - uav.unsqueeze(-2)
+        padding = torch.zeros(*others.shape[:-1], self.token_dim - 3, dtype=others.dtype, device=others.device)
+        other_tokens = torch.cat([others, padding, torch.ones_like(others[..., :1])], dim=-1)
+        return torch.cat([single[..., :-1, :], other_tokens, single[..., -1:, :]], dim=-2)
 
 
 class TemporalTokens(nn.Module):
@@ -125,14 +146,14 @@ class PerformerBackbone(nn.Module):
     policy trained at one N runs at any other (docs/generalisation.md).
     """
 
-    def __init__(self, layout: ObservationLayout, model: ModelConfig):
+    def __init__(self, layout: ObservationLayout, model: ModelConfig, *, fleet: bool = False):
         super().__init__()
         self.layout = layout
         self.tokenizer: SensorTokens | TemporalTokens
         if model.tokens == "temporal":
             self.tokenizer = TemporalTokens(layout, model.history)
-        else:
-            self.tokenizer = SensorTokens(layout)
+        else:  # a fleet's UAV also sees the other UAVs as tokens, so its parameters fit any K
+            self.tokenizer = FleetTokens(layout) if fleet else SensorTokens(layout)
         self.encoder = PerformerEncoder(
             self.tokenizer.token_dim,
             d_model=model.d_model,
@@ -180,11 +201,14 @@ def history_length(model: ModelConfig, actor_kind: str) -> int:
     return model.history if actor_kind == "performer" and model.tokens == "temporal" else 1
 
 
-def actor_trunk(layout: ObservationLayout, model: ModelConfig, actor_kind: str, out_features: int) -> nn.Module:
-    """Backbone + MLP head mapping the observation to ``out_features`` numbers."""
+def actor_trunk(
+    layout: ObservationLayout, model: ModelConfig, actor_kind: str, out_features: int, *, fleet: bool = False
+) -> nn.Module:
+    """Backbone + MLP head mapping the observation to ``out_features`` numbers (``fleet``: one UAV's
+    of a fleet, the other UAVs as tokens)."""
     if actor_kind == "mlp":
         return mlp(observation_width(layout, model, actor_kind), out_features, model.actor_hidden, model.activation)
-    backbone = PerformerBackbone(layout, model)
+    backbone = PerformerBackbone(layout, model, fleet=fleet)
     head = mlp(backbone.out_features, out_features, model.actor_hidden, model.activation, cls=SplitInputMLP)
     return PerformerTrunk(backbone, head)
 

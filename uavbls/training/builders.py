@@ -80,10 +80,10 @@ def resolve_choices(config: Config) -> Choices:
             f"env.n_uavs={config.env.n_uavs} is invalid for algo={algorithm.name}: it flies one UAV; "
             f"a fleet trains with algo={'|'.join(FLEET_ALGORITHMS)}"
         )
-    if multi_agent and actor != "mlp":
+    if multi_agent and actor == "performer" and config.model.tokens != "sensors":
         raise ConfigError(
-            f"model.actor={actor!r} is invalid for algo={algorithm.name}: the fleet learners' policy is the "
-            "shared multi-agent MLP (model.actor=mlp or auto)"
+            f"model.tokens={config.model.tokens!r} is invalid for algo={algorithm.name} with model.actor=performer: "
+            "a fleet's Performer reads the sensors and the other UAVs as tokens (model.tokens=sensors)"
         )
     if not algorithm.uses_replay:
         if config.replay.kind not in ("auto",):
