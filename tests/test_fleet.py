@@ -381,15 +381,44 @@ def test_a_single_uav_learner_refuses_a_fleet_by_name(compose_config):
         resolve_choices(config)
 
 
-def test_the_fleet_sac_refuses_what_its_replay_cannot_do_by_name(compose_config):
+def test_the_fleet_learners_refuse_what_their_replay_cannot_do_by_name(compose_config):
     from uavbls.config.schema import to_config
     from uavbls.training.builders import resolve_choices
 
     with pytest.raises(ConfigError, match=r"algo\.n_step=3 is invalid: must be 1"):
         to_config(compose_config(["algo=masac", "algo.n_step=3"]))
-    config = to_config(compose_config(["algo=isac", "replay=prioritized"]))
-    with pytest.raises(ConfigError, match=r"replay\.kind='prioritized' is invalid for algo=isac"):
+    config = to_config(compose_config(["algo=mappo", "replay=prioritized"]))
+    with pytest.raises(ConfigError, match=r"replay\.kind='prioritized' is invalid for algo=mappo: it is on-policy"):
         resolve_choices(config)
+
+
+def test_the_fleet_sac_on_prioritized_replay_stores_each_transitions_largest_uav_td_error(compose_config):
+    from conftest import tiny_overrides
+
+    from uavbls.config.schema import to_config
+    from uavbls.training.builders import make_agent, make_collector, make_env, resolve_choices
+
+    config = to_config(compose_config([*tiny_overrides("masac"), "env.n_uavs=3", "replay=prioritized"]))
+    choices = resolve_choices(config)
+    env = make_env(config, choices, batch_size=config.train.n_envs, device=torch.device("cpu"), seed=0)
+    agent = make_agent(config, choices, env, torch.device("cpu"))
+    collector = make_collector(config, env, agent, torch.device("cpu"))
+    for i, batch in enumerate(collector):
+        agent.store(batch)
+        if i == 2:
+            break
+    collector.shutdown()
+    stored = []
+    agent.buffer.update_tensordict_priority = lambda sample: stored.append(sample.get("td_error").clone())
+    sample = agent.buffer.sample()
+    agent.buffer.sample = lambda: sample
+    written, update = [], agent.update
+    agent.update = lambda s: (update(s), written.append(s.get("td_error").clone()))[0]
+    agent.gradient_step()
+    per_uav = written[0]  # what SACLoss wrote: one TD error per UAV
+    assert sample.get("priority_weight").shape == (config.algo.batch_size, 3)  # each UAV's loss weighted
+    assert per_uav.shape[:2] == (config.algo.batch_size, 3) and stored[0].shape == (config.algo.batch_size,)
+    torch.testing.assert_close(stored[0], per_uav.reshape(config.algo.batch_size, -1).max(dim=1).values)
 
 
 # ------------------------------------------------------------------ the paper's Performer per UAV

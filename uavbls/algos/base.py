@@ -270,7 +270,7 @@ class OffPolicyAlgorithm(Algorithm):
         """One update: sample → loss → optimizers and targets → priorities → counters (and FAVOR+ redraws)."""
         sample = self.buffer.sample().to(self.device)
         metrics = self.update(sample)
-        td_error = sample.get("td_error").detach()
+        td_error = self.transition_td_error(sample.get("td_error").detach())
         if self.replay_kind == "prioritized":
             # A non-finite TD error must not reach the sum tree (its sampling would fail before
             # the run's non-finite check could stop it); the mean below stays non-finite, and
@@ -280,6 +280,11 @@ class OffPolicyAlgorithm(Algorithm):
         metrics["td_error"] = td_error.mean()
         self.after_update()
         return metrics
+
+    @staticmethod
+    def transition_td_error(td_error: torch.Tensor) -> torch.Tensor:
+        """One TD error per sampled transition, the priority PER stores ([batch])."""
+        return td_error
 
     def train(self, gradient_steps: int) -> dict[str, torch.Tensor]:
         """``gradient_steps`` updates (Stable-Baselines3's ``train(gradient_steps)``); returns each

@@ -3,8 +3,10 @@ keys (as BenchMARL's ``masac`` and ``isac``), every UAV's policy one shared MLP,
 that read every UAV's observation and action (MASAC: centralised training, decentralised
 execution) or each UAV's own (ISAC). The temperature's target entropy is per UAV (−3, the
 dimension of one UAV's action). Everything else, and every hyperparameter, is SAC's
-(``uavbls.algos.sac``); one-step returns only (``algo.n_step=1``) and uniform replay: the n-step
-window and the prioritized sum tree are per transition, not yet per fleet."""
+(``uavbls.algos.sac``); uniform replay by default, or ``replay=prioritized`` (a fleet transition's
+priority is its largest UAV TD error); one-step returns only (``algo.n_step=1``): the n-step window
+is per transition, not yet per fleet. ``replay=prioritized model.actor=performer
+model.tokens=sensors`` is the paper's SAC-PP per UAV."""
 
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ class FleetSacConfig(SacConfig):
 class Masac(FleetAlgorithm, Sac):
     name = "masac"
     config_class = FleetSacConfig
-    replay_kinds = ("uniform",)
+    replay_kinds = ("uniform", "prioritized")  # prioritized: SAC-PP's replay, a transition by its largest UAV TD error
     centralised_critic = True
 
     def build(self) -> None:
