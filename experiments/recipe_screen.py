@@ -53,6 +53,10 @@ CANDIDATES: dict[str, list[str]] = {
     # the Performer reads one token per sensor (plus the UAV's) instead of 4 stacked frames: an
     # observation that shows each sensor, edge ones included, as its own token
     "sensor_tokens": ["model.tokens=sensors"],
+    # the coverage failure attacked through the warm-up: one Tour episode on each env (51 200 frames,
+    # every sensor visited, edge ones included) in the replay where the defaults fly 10 240 random
+    # frames (docs/algorithms.md, "Why the learners fall short"; the study variant sac_pp_tour)
+    "tour_warmup": ["algo.warmup_policy=tour", "algo.init_random_frames=51_200"],
     "all": [
         "algo.tau=0.05",
         "algo.lr_alpha=3e-3",
