@@ -26,6 +26,7 @@ OUTPUTS = (
     "fig2c.png",
     "fig2d.png",
     "aggregates.png",
+    "fig2_axes.png",
     "results.csv",
     "results.json",
     "results.md",
@@ -94,6 +95,30 @@ def test_learning_curves_hold_a_stopped_runs_last_evaluation():
     assert evaluations["policies"]["p"]["mean"] == pytest.approx([0.0, 15.0, 25.0])
 
 
+def test_learning_curves_are_drawn_against_frames_updates_and_seconds():
+    from uavbls.report.analysis import Policy, curves_by_axis
+
+    runs = [
+        {"curve_frames": [0, 100], "updates_curve": [0, 10], "train_s_curve": [0.0, 5.0], "eval_reward": [0.0, 10.0]},
+        {
+            "curve_frames": [0, 100, 200],
+            "updates_curve": [0, 30, 40],
+            "train_s_curve": [0.0, 4.0, 8.0],
+            "eval_reward": [0.0, 20.0, 30.0],
+        },
+    ]
+    policy = Policy("p", "P", "learning", {}, {}, [0, 1], runs=runs)
+    by_axis = curves_by_axis([policy], Fig2Config(curve_points=3))
+    assert set(by_axis) == {"frames", "updates", "train_s"}
+    assert by_axis["frames"]["steps"] == [0.0, 100.0, 200.0]
+    assert by_axis["frames"]["policies"]["p"]["mean"] == pytest.approx([0.0, (10 + 20) / 2, (10 + 30) / 2])
+    # 20 updates: the first run has held its 10 since its 10th update, the second is 2/3 of the way to 20
+    assert by_axis["updates"]["steps"] == [0.0, 20.0, 40.0]
+    assert by_axis["updates"]["policies"]["p"]["mean"] == pytest.approx([0.0, (10 + 20 * 20 / 30) / 2, (10 + 30) / 2])
+    assert by_axis["train_s"]["steps"] == [0.0, 4.0, 8.0]
+    assert by_axis["train_s"]["policies"]["p"]["mean"] == pytest.approx([0.0, (8 + 20) / 2, (10 + 30) / 2])
+
+
 def test_a_policys_intervals_do_not_move_when_another_policy_lands():
     """The prose quotes intervals from these tables: one policy's must stay put while the other
     learners' runs land (they once shared one random stream, so every landing moved them all)."""
@@ -147,6 +172,8 @@ def test_tiny_profile_runs_end_to_end_through_the_store_and_reuses_its_runs(tmp_
         assert record["platform"]["aten_kernels"] == torch.backends.cpu.get_cpu_capability()
     for policy_id in policies:
         assert (out / "trajectories" / f"{policy_id}.png").exists()
+    assert set(results["learning_curves_by_axis"]) == {"frames", "updates", "train_s"}
+    assert results["learning_curves_by_axis"]["frames"] == results["learning_curves"]  # the tiny profile's axis
     assert len(results["learning_curves"]["steps"]) == 10 and set(results["learning_curves"]["policies"]) == {
         "sac_pp",
         "sac",

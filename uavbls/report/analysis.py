@@ -4,6 +4,7 @@ convergence speed and stability. Each interval has a random stream of its own.""
 
 from __future__ import annotations
 
+import dataclasses
 import zlib
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,7 +19,7 @@ from uavbls.report.stats import (
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
-from uavbls.study.config import Fig2Config
+from uavbls.study.config import CURVE_AXES, Fig2Config
 
 # Per-episode metrics of the bar panels (b)–(d), then the objective; SI units as in eval_summary.json.
 PANELS = {
@@ -98,6 +99,7 @@ def collect(
                         "curve_frames": r["curve"]["frames"],
                         "eval_reward": r["curve"]["eval/episode_reward"],
                         "train_s_curve": r["curve"]["train_s"],
+                        "updates_curve": r["curve"].get("updates", []),
                         "levels": {
                             label: ref["eval/episode_reward"] for label, ref in r.get("curve_references", {}).items()
                         },
@@ -160,6 +162,25 @@ def learning_curves(policies: list[Policy], cfg: Fig2Config, grid: list[float] |
             "high": np.atleast_1d(hi).tolist(),
             "runs": len(values),
         }
+    return out
+
+
+RUN_CURVE = {"frames": "curve_frames", "updates": "updates_curve", "train_s": "train_s_curve"}  # in Policy.runs
+
+
+def curves_by_axis(policies: list[Policy], cfg: Fig2Config) -> dict[str, dict[str, Any]]:
+    """The learners' held-out reward curves (:func:`learning_curves`) against each of
+    :data:`~uavbls.study.config.CURVE_AXES`: frames (the budget's unit), gradient updates (what an
+    update-bound CPU run buys) and seconds of training (information only)."""
+    out = {}
+    for axis in CURVE_AXES:
+        on_axis = []
+        for policy in policies:
+            runs = [r for r in policy.runs if len(r[RUN_CURVE[axis]]) == len(r["eval_reward"]) > 0]
+            if policy.kind == "learning" and runs:
+                curves = [(np.asarray(r[RUN_CURVE[axis]], float), np.asarray(r["eval_reward"], float)) for r in runs]
+                on_axis.append(dataclasses.replace(policy, curves=curves))
+        out[axis] = learning_curves(on_axis, dataclasses.replace(cfg, curve_axis=axis, curve_key=f"eval/{OBJECTIVE}"))
     return out
 
 

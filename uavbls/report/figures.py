@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from uavbls.report.analysis import PANELS, Policy
-from uavbls.study.config import Fig2Config, budget
+from uavbls.study.config import CURVE_AXES, Fig2Config, budget
 from uavbls.training.plots import plot_trajectory
 
 
@@ -20,9 +20,11 @@ def plot_figures(
     cfg: Fig2Config,
     out_dir: Path,
     pending: int = 0,
+    curves_by_axis: dict[str, Any] | None = None,
 ) -> list[Path]:
-    """Fig. 2 and its panels, the aggregates and the plateaus; ``pending``: the study's runs not in
-    the store yet, which a figure drawn part-way says in its title."""
+    """Fig. 2 and its panels, the aggregates, the plateaus and (``curves_by_axis``,
+    :func:`~uavbls.report.analysis.curves_by_axis`) the curves against frames, updates and seconds;
+    ``pending``: the study's runs not in the store yet, which a figure drawn part-way says in its title."""
     import matplotlib  # on first use, as uavbls.training.plots: a report without figures never pays its import
 
     matplotlib.use("Agg")
@@ -35,7 +37,7 @@ def plot_figures(
     colors.update({p.id: plt.cm.Greys(0.3 + 0.55 * j / max(1, len(fixed) - 1)) for j, p in enumerate(fixed)})
     labels = {p.id: p.label for p in policies}
 
-    def curve_panel(ax):
+    def curve_panel(ax, curves=curves, axis=cfg.curve_axis):
         steps = np.asarray(curves["steps"])
         for policy_id, c in curves["policies"].items():
             ax.plot(
@@ -46,7 +48,7 @@ def plot_figures(
                 marker="." if len(steps) < 3 else None,
             )
             ax.fill_between(steps, c["low"], c["high"], color=colors[policy_id], alpha=0.2)
-        ax.set_xlabel("environment steps" if cfg.curve_axis == "frames" else "seconds of training (one CPU thread)")
+        ax.set_xlabel(CURVE_AXES[axis])
         held_out = cfg.curve_key.startswith("eval/")
         ax.set_ylabel("held-out episode reward" if held_out else "training episode reward")
         ax.set_title(f"(a) held-out evaluation reward (mean, {cfg.confidence:.0%} bootstrap CI over seeds)", fontsize=9)
@@ -127,6 +129,19 @@ def plot_figures(
     fig.savefig(out_dir / "aggregates.png", dpi=130)
     plt.close(fig)
     written.append(out_dir / "aggregates.png")
+
+    if curves_by_axis:
+        fig, axes = plt.subplots(1, len(curves_by_axis), figsize=(6.5 * len(curves_by_axis), 4.5), squeeze=False)
+        for ax, (axis, on_axis) in zip(axes[0], curves_by_axis.items(), strict=True):
+            curve_panel(ax, on_axis, axis)
+            ax.set_title(f"against {CURVE_AXES[axis]}", fontsize=9)
+        fig.suptitle(
+            f"{cfg.name}: held-out evaluation reward (mean, {cfg.confidence:.0%} bootstrap CI over seeds)", fontsize=9
+        )
+        fig.tight_layout()
+        fig.savefig(out_dir / "fig2_axes.png", dpi=120)
+        plt.close(fig)
+        written.append(out_dir / "fig2_axes.png")
 
     if cfg.plateau_window is not None:
         written.append(

@@ -9,7 +9,7 @@ import torch
 
 from uavbls.envs.config import env_config_from_dict
 from uavbls.policies.scoring import reward_upper_bound
-from uavbls.report.analysis import budget_test, collect, convergence, learning_curves, statistics
+from uavbls.report.analysis import budget_test, collect, convergence, curves_by_axis, learning_curves, statistics
 from uavbls.report.claims import paper_claims
 from uavbls.study.config import Fig2Config
 from uavbls.study.plan import compose_fig2, current_records, plan_runs, store_folder, study_env
@@ -39,6 +39,7 @@ def analyse(
     return {
         "policies": policies,
         "curves": curves,
+        "curves_by_axis": curves_by_axis(ours, cfg),
         "stats": stats,
         "convergence": speed,
         "budget_test": budget_test(policies, cfg),

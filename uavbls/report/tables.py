@@ -84,6 +84,7 @@ def write_tables(result: dict[str, Any], cfg: Fig2Config, out_dir: Path) -> None
             for p in policies
         },
         "learning_curves": curves,
+        "learning_curves_by_axis": result["curves_by_axis"],
         **stats,
         "convergence": result["convergence"],
         "budget_test": result["budget_test"],

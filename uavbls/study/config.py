@@ -17,6 +17,13 @@ from uavbls.config.validation import require, require_device
 LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm", "slurm_cluster", "basic")
 # The held-out episodes' seed of every study: no training or tuning run draws its episodes from it.
 HELD_OUT_SEED = 20_250_702
+# What a learning curve can be drawn against: environment frames, gradient updates, or seconds of
+# training (information only: no verdict reads the seconds), each with its axis label.
+CURVE_AXES = {
+    "frames": "environment steps",
+    "updates": "gradient updates",
+    "train_s": "seconds of training (one CPU thread)",
+}
 
 
 @dataclass
@@ -84,7 +91,7 @@ class Fig2Config:
     plateau_window: int | None = None
     plateau_tolerance: float = 10.0
     curve_key: str = "eval/episode_reward"  # panel (a)'s metric: a key of the runs' held-out evaluations
-    curve_axis: str = "frames"  # panel (a)'s x axis: environment frames, or train_s (seconds of training)
+    curve_axis: str = "frames"  # panel (a)'s x axis: environment frames, updates, or train_s (seconds of training)
     train_overrides: list[str] = field(default_factory=list)  # given to every run (e.g. a smaller env)
     algo_overrides: dict[str, list[str]] = field(default_factory=dict)  # extra overrides per algo=<name>
     logger: str = "wandb"  # logger of the training runs (wandb runs offline unless logger.mode=online)
@@ -119,8 +126,8 @@ class Fig2Config:
             raise ValueError(f"curve_key={self.curve_key!r} is invalid: the store keeps the eval/ curves only")
         if self.run_order not in ("learner", "seed"):
             raise ValueError(f"run_order={self.run_order!r} is invalid: must be 'learner' or 'seed'")
-        if self.curve_axis not in ("frames", "train_s"):
-            raise ValueError(f"curve_axis={self.curve_axis!r} is invalid: must be 'frames' or 'train_s'")
+        if self.curve_axis not in CURVE_AXES:
+            raise ValueError(f"curve_axis={self.curve_axis!r} is invalid: must be one of {', '.join(CURVE_AXES)}")
         if self.launcher not in LAUNCHERS:
             raise ValueError(f"launcher={self.launcher!r} is invalid: must be one of {', '.join(LAUNCHERS)}")
         unknown = set(self.frame_caps) - set(self.variants)

@@ -64,7 +64,9 @@ def run_pipeline(cfg: Fig2Config, out_dir: Path, overrides: str) -> dict[str, An
     env = study_env(cfg, records)
     baselines = baseline_records(cfg, env, store, train=False)
     result = analyse(cfg, records, baselines, pending, overrides, env)
-    figures = plot_figures(result["policies"], result["curves"], result["stats"], cfg, out_dir, len(pending))
+    figures = plot_figures(
+        result["policies"], result["curves"], result["stats"], cfg, out_dir, len(pending), result["curves_by_axis"]
+    )
     write_tables(result, cfg, out_dir)
     log.info(
         "wrote %s, results.csv, results.json, results.md and %d figures in %.0f s",
