@@ -48,6 +48,20 @@ def test_tour_demonstrations_fill_the_buffer_with_the_tours_whole_episodes(tmp_p
     assert run.agent.frames == 256 and run.agent.updates > 0
 
 
+def test_a_fleet_learner_warms_up_on_the_split_tours_whole_episodes(tmp_path):
+    from uavbls.envs.fleet import FleetEnv
+
+    fleet = ["env.n_uavs=2", "algo.warmup_policy=tour", "algo.warmup_noise_std=0", "algo.init_random_frames=80"]
+    cfg = compose_train_config([*tiny_overrides("masac"), *fleet, "device=cpu"])
+    run = Training(cfg, tmp_path / "run")
+    assert run.agent.frames == 80 and len(run.agent.buffer) == 80
+    stored = run.agent.buffer.storage.get(torch.arange(80))
+    env = FleetEnv(run.config.env, batch_size=4, seed=DEMO_SEED_OFFSET)
+    env.set_seed(DEMO_SEED_OFFSET)
+    flown = env.rollout(20, policy=make_baseline("tour", env), break_when_any_done=False)  # the split Tour
+    torch.testing.assert_close(stored["agents", "action"], flown["agents", "action"].reshape(-1, 2, 3))
+
+
 def test_noise_perturbs_the_demonstrated_actions_within_the_box(tmp_path):
     run = training(tmp_path, "algo.warmup_policy=tour", "algo.warmup_noise_std=0.3", "algo.init_random_frames=160")
     exact = training(

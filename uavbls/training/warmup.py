@@ -1,7 +1,8 @@
 """Demonstrations for an off-policy learner's warm-up: ``algo.warmup_policy=<baseline>``.
 
 Instead of ``algo.init_random_frames`` frames of uniformly random actions, a baseline of
-``uavbls.policies.baselines`` (the Tour, Greedy, the MPC planner, ...) flies whole episodes on a batch of
+``uavbls.policies.baselines`` (the Tour, Greedy, the MPC planner, ...; for a fleet those of
+``uavbls.policies.fleet``, the split Tour for ``tour``) flies whole episodes on a batch of
 ``train.n_envs`` envs of its own (episode seed ``seed + DEMO_SEED_OFFSET``, so the training env's
 random stream is untouched), each action perturbed by Gaussian noise of ``algo.warmup_noise_std``
 (clipped to the action box) so that the rows differ, and every transition goes into the replay
@@ -17,6 +18,7 @@ import math
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from uavbls.config.validation import ConfigError
@@ -27,17 +29,18 @@ from uavbls.training.builders import make_env
 DEMO_SEED_OFFSET = 7_919  # the demonstrations' episode seed is the run's seed plus this
 
 
-def noisy(policy, action_spec, std: float, generator: torch.Generator):
-    """``policy`` with Gaussian noise of ``std`` added to its action, clipped to ``action_spec``'s box."""
+def noisy(policy, action_spec, std: float, generator: torch.Generator, action_key: NestedKey = "action"):
+    """``policy`` with Gaussian noise of ``std`` added to its action (``action_key``: a fleet's is
+    ``("agents", "action")``), clipped to ``action_spec``'s box."""
     low, high = action_spec.space.low, action_spec.space.high
 
     def act(td: TensorDictBase) -> TensorDictBase:
         td = policy(td)
-        action = td["action"]
+        action = td[action_key]
         if std > 0:
             noise = torch.randn(action.shape, generator=generator, device=generator.device, dtype=action.dtype)
             action = action + std * noise.to(action.device)
-        td["action"] = torch.clamp(action, low, high)
+        td[action_key] = torch.clamp(action, low, high)
         return td
 
     return act
@@ -72,7 +75,9 @@ def demonstrate(config, choices, agent, device: torch.device) -> int:
     env = make_env(config, choices, batch_size=config.train.n_envs, device=device, seed=seed)
     horizon = config.env.horizon_slots
     generator = torch.Generator(device="cpu").manual_seed(seed)
-    policy = noisy(make_baseline(algo.warmup_policy, unwrap(env)), env.action_spec, algo.warmup_noise_std, generator)
+    key = env.action_key  # a fleet's baseline flies every UAV (uavbls.policies.fleet)
+    baseline = make_baseline(algo.warmup_policy, unwrap(env))
+    policy = noisy(baseline, env.full_action_spec[key], algo.warmup_noise_std, generator, key)
     frames = 0
     env.set_seed(seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
