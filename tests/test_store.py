@@ -77,6 +77,13 @@ def test_every_study_learner_has_a_golden_entry_with_its_overrides():
     assert {name: list(v.overrides) for name, v in variants.items()} == {
         name: golden[name]["overrides"] for name in variants
     }
+    # the fleet study's learners: their golden run flies a fleet of two
+    from uavbls.study.config import FleetStudyConfig
+
+    fleet = FleetStudyConfig(store_dir="s", out="o", figures_dir="f", work_dir="w").learner_variants
+    assert {name: [*overrides, "env.n_uavs=2"] for name, overrides in fleet.items()} == {
+        name: golden[name]["overrides"] for name in fleet
+    }
 
 
 @pytest.mark.slow

@@ -291,10 +291,24 @@ class FleetStudyConfig:
     baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random", "mpc"])
     episodes: int = 16  # held-out episodes per cell (seed eval_seed, the studies' HELD_OUT_SEED)
     eval_seed: int = HELD_OUT_SEED
-    # The learner cells: each fleet learner (uavbls.algos.FLEET_ALGORITHMS) trained once per seed at each
-    # (K, N) of learner_cells, through the study jobs and the store like a Fig. 2 run, and scored by its
-    # final policy on the cells' held-out episodes. [] trains none.
+    # The learner cells: each learner (a key of learner_variants) trained once per seed at each (K, N) of
+    # learner_cells, through the study jobs and the store like a Fig. 2 run, and scored by its final
+    # policy on the cells' held-out episodes. [] trains none.
     learners: list[str] = field(default_factory=lambda: ["masac", "mappo"])
+    # Each learner's uavbls.train overrides, its algo= first (one of uavbls.algos.FLEET_ALGORITHMS); each
+    # has a golden run (uavbls/study/golden.json) that retires its records when its numbers move.
+    learner_variants: dict[str, list[str]] = field(
+        default_factory=lambda: {
+            "mappo": ["algo=mappo"],
+            "ippo": ["algo=ippo"],
+            "masac": ["algo=masac"],
+            "isac": ["algo=isac"],
+            # the paper's agent per UAV: SAC, prioritized replay and the Performer over sensor and UAV tokens
+            "masac_pp": ["algo=masac", "replay=prioritized", "model.actor=performer", "model.tokens=sensors"],
+            # MASAC whose warm-up is one noisy split-Tour episode per env instead of random actions
+            "masac_tour": ["algo=masac", "algo.warmup_policy=tour", "algo.init_random_frames=51_200"],
+        }
+    )
     learner_cells: list[list[int]] = field(default_factory=lambda: [[2, 20], [3, 20]])  # [K, N] pairs
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     train_overrides: list[str] = field(default_factory=list)  # given to every learner run (e.g. a budget)
@@ -323,8 +337,16 @@ class FleetStudyConfig:
         require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
         from uavbls.algos import FLEET_ALGORITHMS
 
-        unknown = [name for name in self.learners if name not in FLEET_ALGORITHMS]
-        require(not unknown, "learners", self.learners, f"must be among {', '.join(FLEET_ALGORITHMS)}")
+        unknown = [name for name in self.learners if name not in self.learner_variants]
+        require(not unknown, "learners", self.learners, f"must be among {', '.join(self.learner_variants)}")
+        for name, overrides in self.learner_variants.items():
+            algo = overrides[0].removeprefix("algo=") if overrides and overrides[0].startswith("algo=") else None
+            require(
+                algo in FLEET_ALGORITHMS,
+                f"learner_variants.{name}",
+                overrides,
+                f"must start with algo=<{'|'.join(FLEET_ALGORITHMS)}>",
+            )
         require(
             all(len(cell) == 2 and cell[0] >= 1 and cell[1] >= 1 for cell in self.learner_cells),
             "learner_cells",

@@ -132,7 +132,7 @@ def learner_runs(config: FleetStudyConfig) -> list[Run]:
         for k, n in config.learner_cells:
             for algo in config.learners:
                 overrides = [
-                    f"algo={algo}",
+                    *config.learner_variants[algo],
                     *config.train_overrides,
                     f"env.n_uavs={k}",
                     f"env.n_sensors={n}",
