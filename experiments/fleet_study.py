@@ -40,7 +40,13 @@ from uavbls.study.store import DirtyTree, training_commit
 from uavbls.training.plots import plot_trajectory
 
 register_configs()
-LABELS = {"tour": "Tour (split)", "greedy": "Greedy (claimed)", "random": "Random", "mpc": "MPC planner"}
+LABELS = {
+    "tour": "Tour (split)",
+    "greedy": "Greedy (claimed)",
+    "random": "Random",
+    "mpc": "MPC planner",
+    "mpc_tour": "MPC planner (split-Tour seed)",
+}
 
 
 def figures(cells: dict, learners: dict, records: dict, figures_dir: Path) -> list[Path]:
@@ -109,6 +115,7 @@ def main(cfg: DictConfig) -> None:
                     eval_seed=config.eval_seed,
                     fingerprint=fingerprint,
                     study="fleet_study",
+                    planner=config.planners.get(baseline),
                 )
                 if record is None:
                     pending.append(cell_name(baseline, k, n))

@@ -500,6 +500,26 @@ def test_the_fleet_study_keeps_every_cell_in_the_store_and_one_uav_is_the_single
     assert bad.returncode != 0 and "n_uavs=[0] is invalid" in bad.stderr and "Traceback" not in bad.stderr
 
 
+def test_a_planner_cell_is_keyed_by_its_settings_and_flies_the_planner_it_names(tmp_path):
+    from uavbls.policies.registry import make_baseline
+    from uavbls.policies.scoring import evaluate
+    from uavbls.study.config import FleetStudyConfig
+    from uavbls.study.fleet import cell_record
+
+    config = EnvConfig(n_sensors=4, n_uavs=2, horizon_slots=6)
+    fast = {"samples": 4, "elites": 2, "horizon": 3, "seed_policy": "tour"}
+    cell = {"episodes": 2, "eval_seed": 5, "fingerprint": "f", "study": "s"}
+    record = cell_record(tmp_path, config, "mpc_fast", planner=fast, **cell)
+    env = FleetEnv(config, batch_size=2, seed=0)
+    flown = evaluate(env, make_baseline("mpc", env, **fast), seed=5)[1]["episode_reward"]
+    assert record["variant"] == "mpc_fast" and record["held_out"]["per_episode"]["episode_reward"] == flown
+    assert cell_record(tmp_path, config, "mpc_fast", planner=fast, **cell)["key"] == record["key"]  # reused
+    other = cell_record(tmp_path, config, "mpc_fast", planner={**fast, "samples": 5}, **cell)
+    assert other["key"] != record["key"]  # another setting is another cell
+    with pytest.raises(ValueError, match=r"baselines=\['mpc_slow'\] is invalid: must be among .*mpc_tour"):
+        FleetStudyConfig(baselines=["mpc_slow"], store_dir="s", out="o", figures_dir="f", work_dir="w")
+
+
 @pytest.mark.slow
 def test_the_fleet_studys_learners_train_through_the_store_and_meet_the_baselines_episodes(tmp_path):
     import json

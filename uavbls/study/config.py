@@ -287,8 +287,14 @@ class FleetStudyConfig:
 
     n_uavs: list[int] = field(default_factory=lambda: [1, 2, 3, 4])  # K, the fleet sizes compared
     n_sensors: list[int] = field(default_factory=lambda: [20, 40])  # N of each scenario
-    # of uavbls.policies.registry.FLEET_POLICIES: the fleet baselines and the planner over the joint action
+    # The non-learning cells: fleet baselines (uavbls.policies.fleet: tour, greedy, random, hover) and the
+    # planner settings of `planners`, by name.
     baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random", "mpc"])
+    # The planner over the joint action (uavbls.policies.planner) under each name: its settings besides
+    # its defaults. mpc_tour is seeded by the split Tour, so its candidates start from the Tour's plan.
+    planners: dict[str, dict[str, Any]] = field(
+        default_factory=lambda: {"mpc": {}, "mpc_tour": {"seed_policy": "tour"}}
+    )
     episodes: int = 16  # held-out episodes per cell (seed eval_seed, the studies' HELD_OUT_SEED)
     eval_seed: int = HELD_OUT_SEED
     # The learner cells: each learner (a key of learner_variants) trained once per seed at each (K, N) of
@@ -330,10 +336,11 @@ class FleetStudyConfig:
             self.n_sensors,
             "must be integers >= 1",
         )
-        from uavbls.policies.registry import FLEET_POLICIES
+        from uavbls.policies.fleet import FLEET_BASELINES
 
-        unknown = [b for b in self.baselines if b not in FLEET_POLICIES]
-        require(not unknown, "baselines", self.baselines, f"must be among {', '.join(FLEET_POLICIES)}")
+        known = [*FLEET_BASELINES, *self.planners]
+        unknown = [b for b in self.baselines if b not in known]
+        require(not unknown, "baselines", self.baselines, f"must be among {', '.join(known)}")
         require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
         from uavbls.algos import FLEET_ALGORITHMS
 

@@ -19,7 +19,7 @@ from omegaconf import OmegaConf
 
 from uavbls.envs.config import EnvConfig
 from uavbls.envs.fleet import FleetEnv
-from uavbls.policies.registry import FLEET_POLICIES, make_baseline
+from uavbls.policies.registry import FLEET_POLICIES, PLANNER, make_baseline
 from uavbls.policies.scoring import collected_share, evaluate, reward_upper_bound
 from uavbls.study.config import FleetStudyConfig
 from uavbls.study.jobs import dispatch, write_plan
@@ -52,14 +52,17 @@ def cell_record(
     eval_seed: int,
     fingerprint: str,
     study: str,
+    planner: dict[str, Any] | None = None,
 ) -> dict[str, Any] | None:
     """The store's record of ``baseline`` flying ``env_config``'s fleet on the held-out episodes,
-    made now when it does not stand (``fingerprint`` None: read only)."""
+    made now when it does not stand (``fingerprint`` None: read only). ``planner``: ``baseline``
+    names the planner with these settings besides its defaults."""
     k, n = env_config.n_uavs, env_config.n_sensors
     name = cell_name(baseline, k, n)
     config = dataclasses.asdict(env_config)
     env = FleetEnv(env_config, batch_size=episodes, seed=0)
-    settings = getattr(make_baseline(baseline, env), "settings", None)  # the planner's: its defaults key its cells
+    policy_name, kwargs = (PLANNER, planner) if planner is not None else (baseline, {})
+    settings = getattr(make_baseline(policy_name, env, **kwargs), "settings", None)  # a planner's key its cells
     key = digest(
         {
             "env": config,
@@ -71,7 +74,7 @@ def cell_record(
     )
 
     def evaluated() -> dict[str, Any]:
-        summary, per_episode, trajectory = evaluate(env, make_baseline(baseline, env), seed=eval_seed)
+        summary, per_episode, trajectory = evaluate(env, make_baseline(policy_name, env, **kwargs), seed=eval_seed)
         bound = reward_upper_bound(env_config, torch.tensor(per_episode["generated_bits"]))
         log.info("evaluated %s: episode reward %.2f", name, summary["eval/episode_reward"])
         return {
