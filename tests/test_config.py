@@ -23,9 +23,10 @@ from uavbls.training.builders import load_run_config, resolve_choices
 def test_every_algorithm_and_actor_composes(compose_config, algo, actor):
     config = to_config(compose_config([f"algo={algo}", f"model.actor={actor}"]))
     if getattr(ALGORITHMS[algo], "multi_agent", False) and actor == "performer":
-        with pytest.raises(ConfigError, match=rf"model\.actor='performer' is invalid for algo={algo}"):
+        # a fleet's Performer reads sensor and UAV tokens, not the stacked frames of the default tokens
+        with pytest.raises(ConfigError, match=rf"model\.tokens='temporal' is invalid for algo={algo}"):
             resolve_choices(config)
-        return
+        config = to_config(compose_config([f"algo={algo}", "model.actor=performer", "model.tokens=sensors"]))
     choices = resolve_choices(config)
     assert config.algo.name == algo
     assert choices.actor == (ALGORITHMS[algo].default_actor if actor == "auto" else actor)

@@ -367,4 +367,5 @@ def test_the_budget_test_calls_flat_only_what_stays_within_the_tolerance():
     assert result["rising"]["changes"] == pytest.approx([24.0, 24.0]) and result["rising"]["verdict"] == "rising"
     assert result["flat"]["verdict"] == "flat" and result["mixed"]["verdict"] == "unclear"
     falling = budget_test([learner("falling", [0.0, 100.0, 50.0])], cfg)["policies"]["falling"]
-    assert falling["changes"] == pytest.approx([50.0 - 90.0]) and falling["verdict"] == "falling"
+    # at 80 frames [0, 100, 50] reads 100 − 50 · 30/50 = 70: the last fifth loses 20
+    assert falling["changes"] == pytest.approx([50.0 - 70.0]) and falling["verdict"] == "falling"

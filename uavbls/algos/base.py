@@ -270,14 +270,15 @@ class OffPolicyAlgorithm(Algorithm):
         """One update: sample → loss → optimizers and targets → priorities → counters (and FAVOR+ redraws)."""
         sample = self.buffer.sample().to(self.device)
         metrics = self.update(sample)
-        td_error = self.transition_td_error(sample.get("td_error").detach())
+        raw_td_error = sample.get("td_error").detach()  # a fleet's: one per UAV
+        td_error = self.transition_td_error(raw_td_error)
         if self.replay_kind == "prioritized":
             # A non-finite TD error must not reach the sum tree (its sampling would fail before
             # the run's non-finite check could stop it); the mean below stays non-finite, and
             # that check names it after the batch.
             sample.set("td_error", torch.where(torch.isfinite(td_error), td_error, torch.zeros_like(td_error)))
             self.buffer.update_tensordict_priority(sample)
-        metrics["td_error"] = td_error.mean()
+        metrics["td_error"] = raw_td_error.mean()
         self.after_update()
         return metrics
 
