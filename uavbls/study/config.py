@@ -289,7 +289,7 @@ class FleetStudyConfig:
     n_sensors: list[int] = field(default_factory=lambda: [20, 40])  # N of each scenario
     # The non-learning cells: fleet baselines (uavbls.policies.fleet: tour, greedy, random, hover) and the
     # planner settings of `planners`, by name.
-    baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random", "mpc"])
+    baselines: list[str] = field(default_factory=lambda: ["tour", "greedy", "random", "mpc", "mpc_tour"])
     # The planner over the joint action (uavbls.policies.planner) under each name: its settings besides
     # its defaults. mpc_tour is seeded by the split Tour, so its candidates start from the Tour's plan.
     planners: dict[str, dict[str, Any]] = field(
@@ -300,7 +300,7 @@ class FleetStudyConfig:
     # The learner cells: each learner (a key of learner_variants) trained once per seed at each (K, N) of
     # learner_cells, through the study jobs and the store like a Fig. 2 run, and scored by its final
     # policy on the cells' held-out episodes. [] trains none.
-    learners: list[str] = field(default_factory=lambda: ["masac", "mappo"])
+    learners: list[str] = field(default_factory=lambda: ["masac", "mappo", "masac_tour", "masac_pp"])
     # Each learner's uavbls.train overrides, its algo= first (one of uavbls.algos.FLEET_ALGORITHMS); each
     # has a golden run (uavbls/study/golden.json) that retires its records when its numbers move.
     learner_variants: dict[str, list[str]] = field(
