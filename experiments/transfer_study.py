@@ -88,7 +88,8 @@ def plan_study(
 ) -> dict[str, Any]:
     source = args.train_n[0]
     runs: list[Run] = []
-    budget = [*PLATEAU, f"train.eval_every_frames={args.eval_every}", f"train.total_frames={args.frames}"]
+    stop = PLATEAU if args.plateau else []  # without the plateau rule every run trains to its frames
+    budget = [*stop, f"train.eval_every_frames={args.eval_every}", f"train.total_frames={args.frames}"]
     budget += ["threads=1", "logger=none", "train.progress=false"]
     for seed in args.seeds:
         for n in args.train_n:
@@ -180,7 +181,8 @@ def main(cfg: DictConfig) -> None:
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
         return
-    args.store = (args.store or REPO / "experiments" / "results" / "store" / f"transfer_study-{args.algo}").resolve()
+    folder = f"transfer_study-{args.algo}" + ("" if args.plateau else "-equal")  # one budget rule per folder
+    args.store = (args.store or REPO / "experiments" / "results" / "store" / folder).resolve()
     args.work_dir = args.work_dir.resolve()
     common, token_updates = [f"algo={args.algo}"], TOKEN_UPDATES
     if args.quick:

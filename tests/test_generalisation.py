@@ -183,6 +183,24 @@ def test_evaluation_layouts_are_never_training_layouts_and_repeat_for_one_seed(c
 
 
 @pytest.mark.slow
+def test_the_transfer_study_stops_at_the_plateau_or_trains_every_run_to_its_frames(tmp_path):
+    from types import SimpleNamespace
+
+    from experiments.transfer_study import plan_study
+
+    def plan(plateau: bool) -> dict:
+        args = SimpleNamespace(
+            algo="sac_pp", train_n=[20], seeds=[0], frames=9_000, eval_every=300, episodes=2, plateau=plateau,
+            store=tmp_path / "store", work_dir=tmp_path / "work", allow_dirty=True, store_only=False, quick=False,
+        )  # fmt: skip
+        return plan_study(args, ["algo=sac_pp"], [], [])["runs"]
+
+    for runs, stops in ((plan(True), True), (plan(False), False)):
+        for run in runs.values():
+            assert ("train.plateau_window=5" in run["overrides"]) is stops
+            assert "train.total_frames=9000" in run["overrides"]
+
+
 def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_path):
     out, store = tmp_path / "transfer.json", tmp_path / "store"
     # one lane: joblib runs the jobs in the dispatching process (test_launch covers its lanes)

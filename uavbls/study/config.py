@@ -172,7 +172,10 @@ class TransferConfig:
     eval_n: list[int] = field(default_factory=lambda: [5, 10, 20, 30, 50])  # sensors the source is evaluated at
     areas: list[float] = field(default_factory=lambda: [400.0, 600.0])  # square area sides [m] it is evaluated on
     seeds: list[int] = field(default_factory=lambda: [0, 1])
-    frames: int = 3_072_000  # each run's frame cap (it stops earlier at its plateau)
+    frames: int = 3_072_000  # each run's frame cap (it stops earlier at its plateau, with plateau=true)
+    # true: a run stops at the plateau rule (window 5, tolerance 10: the committed study); false: every run
+    # trains to `frames`, the equal-budget rule of [FIG2-BUDGET], into a store folder of its own (-equal)
+    plateau: bool = True
     eval_every: int = 51_200  # frames between a run's evaluations (the plateau rule reads them)
     episodes: int = 16  # held-out episodes of every evaluation (seed HELD_OUT_SEED)
     jobs: int = 2  # joblib lanes
