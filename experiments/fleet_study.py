@@ -56,8 +56,10 @@ def figures(cells: dict, learners: dict, records: dict, figures_dir: Path) -> li
     fig, axes = plt.subplots(1, len(cells), figsize=(5 * len(cells), 4), squeeze=False)
     for ax, (n, by_k) in zip(axes[0], cells.items(), strict=True):
         ks = sorted(int(k) for k in by_k)
-        for baseline in next(iter(by_k.values())):
-            ax.plot(ks, [by_k[str(k)][baseline]["reward"] for k in ks], "o-", label=LABELS.get(baseline, baseline))
+        for baseline in dict.fromkeys(b for row in by_k.values() for b in row):  # a cell still pending is left out
+            flown = [k for k in ks if baseline in by_k[str(k)]]
+            rewards = [by_k[str(k)][baseline]["reward"] for k in flown]
+            ax.plot(flown, rewards, "o-", label=LABELS.get(baseline, baseline))
         for algo in sorted({algo for by_algo in learners.get(n, {}).values() for algo in by_algo}):
             trained = sorted((int(k), row[algo]) for k, row in learners[n].items() if algo in row)
             mean = [row["reward"] for _, row in trained]
