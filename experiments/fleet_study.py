@@ -128,7 +128,10 @@ def main(cfg: DictConfig) -> None:
         train_learners(config, runs, store)
     trained, untrained = current_records(runs, store)
     pending += sorted(untrained)
-    learners = learner_table(runs, trained, cells)
+    try:
+        learners = learner_table(runs, trained, cells)
+    except RuntimeError as error:  # a learner record of another env than its cell's: one line, nothing written
+        raise SystemExit(f"fleet_study: {error}") from None
     summary = {
         "about": __doc__.splitlines()[0],
         "command": "python -m experiments.fleet_study",

@@ -74,6 +74,20 @@ PLATEAU = ["train.plateau_window=5", "train.plateau_tolerance=10.0"]
 EVAL_EVERY_FRAMES = 51_200
 
 
+def budget_rule_paths(args: SimpleNamespace) -> tuple[Path, Path, Path]:
+    """(store folder, results file, work folder) of the study's budget rule: with ``plateau=false``
+    each beside the plateau study's (``-equal``), never over them."""
+    folder = f"transfer_study-{args.algo}" + ("" if args.plateau else "-equal")
+    store = (args.store or REPO / "experiments" / "results" / "store" / folder).resolve()
+    if args.plateau:
+        return store, args.out, args.work_dir
+    return (
+        store,
+        args.out.with_name(f"{args.out.stem}-equal{args.out.suffix}"),
+        args.work_dir.with_name(f"{args.work_dir.name}-equal"),
+    )
+
+
 def area_overrides(side_m: float) -> dict[str, Any]:
     return {"env.area.size_x_m": side_m, "env.area.size_y_m": side_m}
 
@@ -181,8 +195,7 @@ def main(cfg: DictConfig) -> None:
     if args.report:
         report(json.loads(args.out.read_text()), args.out.with_suffix(".png"))
         return
-    folder = f"transfer_study-{args.algo}" + ("" if args.plateau else "-equal")  # one budget rule per folder
-    args.store = (args.store or REPO / "experiments" / "results" / "store" / folder).resolve()
+    args.store, args.out, args.work_dir = budget_rule_paths(args)
     args.work_dir = args.work_dir.resolve()
     common, token_updates = [f"algo={args.algo}"], TOKEN_UPDATES
     if args.quick:
@@ -235,6 +248,7 @@ def assemble(plan: dict[str, Any], args: SimpleNamespace) -> dict[str, Any]:
         "command": " ".join(["python -m experiments.transfer_study", *sys.argv[1:]]),
         "store": str(store.relative_to(REPO)) if store.is_relative_to(REPO) else str(store),
         "frame_cap": args.frames,
+        "plateau": args.plateau,  # the budget rule: stopped at the plateau, or every run to frame_cap
         "runs": runs,
         "rows": [],
     }

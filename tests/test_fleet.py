@@ -460,6 +460,32 @@ def test_one_performer_policy_fits_a_fleet_of_any_size_over_any_number_of_sensor
         assert action.shape == (2, env.n_uavs, 3) and bool(action.abs().max() <= 1.0)
 
 
+@pytest.mark.parametrize(
+    ("overrides", "named"),
+    [
+        (["model.critic=set"], r"model\.critic='set' is invalid for algo=masac: .*model\.critic=mlp"),
+        (["algo.warmup_policy=sweep"], r"algo\.warmup_policy='sweep' is invalid for algo=masac: .*tour"),
+    ],
+)
+def test_what_a_fleet_learner_cannot_do_is_refused_by_name(compose_config, overrides, named):
+    from uavbls.config.schema import to_config
+    from uavbls.training.builders import resolve_choices
+
+    config = to_config(compose_config(["algo=masac", "env.n_uavs=2", *overrides]))
+    with pytest.raises(ConfigError, match=named):
+        resolve_choices(config)
+
+
+def test_a_bad_planner_setting_of_the_fleet_study_is_refused_by_name():
+    from uavbls.study.config import FleetStudyConfig
+
+    paths = {"store_dir": "s", "out": "o", "figures_dir": "f", "work_dir": "w"}
+    with pytest.raises(ConfigError, match=r"planners\.mpc_typo=\{'sample': 8\} is invalid: is not a planner setting"):
+        FleetStudyConfig(planners={"mpc_typo": {"sample": 8}}, baselines=["tour"], **paths)
+    with pytest.raises(ConfigError, match=r"planners\.tour=.* must not take a fleet baseline's name"):
+        FleetStudyConfig(planners={"tour": {}}, baselines=["tour"], **paths)
+
+
 def test_a_fleet_performer_needs_sensor_tokens_by_name(compose_config):
     from uavbls.config.schema import to_config
     from uavbls.training.builders import resolve_choices

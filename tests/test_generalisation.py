@@ -199,6 +199,21 @@ def test_the_transfer_study_stops_at_the_plateau_or_trains_every_run_to_its_fram
         for run in runs.values():
             assert ("train.plateau_window=5" in run["overrides"]) is stops
             assert "train.total_frames=9000" in run["overrides"]
+    from pathlib import Path
+
+    from experiments.transfer_study import budget_rule_paths
+
+    def paths(plateau: bool):
+        args = SimpleNamespace(algo="sac_pp", plateau=plateau, store=None, out=Path("r/t.json"), work_dir=Path("w/t"))
+        return budget_rule_paths(args)
+
+    (store, out, work), (equal_store, equal_out, equal_work) = paths(True), paths(False)
+    assert (store.name, out, work) == ("transfer_study-sac_pp", Path("r/t.json"), Path("w/t"))
+    assert (equal_store.name, equal_out, equal_work) == (
+        "transfer_study-sac_pp-equal",
+        Path("r/t-equal.json"),
+        Path("w/t-equal"),
+    )
 
 
 def test_the_transfer_study_trains_through_the_store_evaluates_and_reports(tmp_path):

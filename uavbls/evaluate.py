@@ -25,6 +25,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from uavbls.algos import get_algorithm
 from uavbls.config.schema import Config, EvaluateConfig, to_config
 from uavbls.config.schemas import register_configs
 from uavbls.config.validation import ConfigError, first_line
@@ -52,7 +53,10 @@ def check_compatible(run_config: Config, actor_kind: str, checkpoint: dict[str, 
         )
     here = OmegaConf.structured(run_config.env)
     if trained.env.n_sensors != here.n_sensors:
-        reason = sensor_count_dependence(run_config.model, actor_kind)
+        if getattr(get_algorithm(run_config.algo.name), "multi_agent", False):
+            reason = "a fleet learner's critics are multi-agent MLPs over the observations, whose width grows with N"
+        else:
+            reason = sensor_count_dependence(run_config.model, actor_kind)
         if reason is not None:
             raise CheckpointError(
                 f"env.n_sensors={here.n_sensors} differs from env.n_sensors={trained.env.n_sensors} that {path} was "
@@ -62,8 +66,8 @@ def check_compatible(run_config: Config, actor_kind: str, checkpoint: dict[str, 
     if trained_uavs != here.n_uavs:
         raise CheckpointError(
             f"env.n_uavs={here.n_uavs} differs from env.n_uavs={trained_uavs} that {path} was trained with, and "
-            f"this policy cannot transfer: each UAV's network reads the other UAVs' positions as a vector of fixed "
-            f"width (2·(K−1) = {2 * (trained_uavs - 1)} inputs); evaluate it at env.n_uavs={trained_uavs}"
+            f"this run cannot transfer: its critics (and an MLP actor) read every UAV's observation at a fixed "
+            f"width that grows with K; evaluate it at env.n_uavs={trained_uavs}"
         )
     for key in ("observation", "horizon_slots"):
         if trained.env[key] != here[key]:

@@ -344,6 +344,14 @@ class FleetStudyConfig:
         known = [*FLEET_BASELINES, *self.planners]
         unknown = [b for b in self.baselines if b not in known]
         require(not unknown, "baselines", self.baselines, f"must be among {', '.join(known)}")
+        from uavbls.policies.planner import MpcConfig
+
+        for name, settings in self.planners.items():
+            require(name not in FLEET_BASELINES, f"planners.{name}", settings, "must not take a fleet baseline's name")
+            try:
+                MpcConfig(**settings)
+            except (TypeError, ValueError) as error:
+                require(False, f"planners.{name}", settings, f"is not a planner setting ({error})")
         require(self.episodes >= 1, "episodes", self.episodes, "must be an integer >= 1")
         from uavbls.algos import FLEET_ALGORITHMS
 

@@ -85,6 +85,20 @@ def resolve_choices(config: Config) -> Choices:
             f"model.tokens={config.model.tokens!r} is invalid for algo={algorithm.name} with model.actor=performer: "
             "a fleet's Performer reads the sensors and the other UAVs as tokens (model.tokens=sensors)"
         )
+    if multi_agent and config.model.critic != "mlp":
+        raise ConfigError(
+            f"model.critic={config.model.critic!r} is invalid for algo={algorithm.name}: the fleet learners' critics "
+            "are the multi-agent MLPs (model.critic=mlp)"
+        )
+    warmup = getattr(config.algo, "warmup_policy", "random")
+    if multi_agent and warmup != "random":
+        from uavbls.policies.fleet import FLEET_BASELINES  # here: the builders need no policy until a warm-up
+
+        if warmup not in ("mpc", *FLEET_BASELINES):
+            raise ConfigError(
+                f"algo.warmup_policy={warmup!r} is invalid for algo={algorithm.name}: a fleet warms up on "
+                f"random or {', '.join((*FLEET_BASELINES, 'mpc'))}"
+            )
     if not algorithm.uses_replay:
         if config.replay.kind not in ("auto",):
             raise ConfigError(

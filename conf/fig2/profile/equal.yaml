@@ -42,8 +42,8 @@ algo_overrides:
   tqc: [train.eval_every_frames=76_800]
   ppo: [train.eval_every_frames=655_360]
 # A second reference beside the planner at its defaults ("of planner" divides by those): the
-# strongest planner setting the project can afford on the 32 episodes, 5.6 times the defaults'
-# simulated slots a decision (a horizon of 30, 128 candidates, 3 refinements; experiments/results/
-# tune_mpc.json showed the planner rising with each), so that the ceiling it stands for is shown.
+# strongest planner setting the project can afford on the 32 episodes: a horizon of 30, 128 candidates
+# and 3 refinements where the defaults take 20, 64 and 2 (experiments/results/tune_mpc.json showed the
+# planner rising with each), so that the ceiling it stands for is shown.
 baselines:
   mpc_strong: {label: MPC planner (strong), name: mpc, kwargs: {horizon: 30, samples: 128, iterations: 3}}
