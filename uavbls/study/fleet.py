@@ -191,6 +191,7 @@ def learner_table(runs: list[Run], records: dict[str, dict[str, Any]], cells: di
             "reward_min": min(rewards),
             "reward_max": max(rewards),
             "collected_share": sum(shares) / len(shares),
+            "fairness": sum(r["held_out"]["metrics"]["eval/fairness"] for _, r in seeded) / len(seeded),
             "frames": [record["frames"] for _, record in seeded],
             "tour_reward": tour,
             "seeds_above_tour": None if tour is None else sum(r > tour for r in rewards),
