@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-import torch
 from tensordict import TensorDictBase
 
 from uavbls.models.fleet import ACTION, DONE, OBSERVATION, REWARD, TERMINATED
@@ -35,20 +34,6 @@ class FleetAlgorithm:
     @staticmethod
     def agent_keys() -> dict:
         return {"reward": REWARD, "done": DONE, "terminated": TERMINATED}
-
-    @staticmethod
-    def transition_td_error(td_error: torch.Tensor) -> torch.Tensor:
-        """A fleet transition's priority is its largest UAV's TD error (TorchRL's sampler reduces
-        a multi-dimensional priority the same way, by its max)."""
-        return td_error.flatten(1).amax(dim=1)
-
-    def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
-        """The single learner's update, with a prioritized sample's importance weight given to
-        every UAV's loss term (TorchRL's losses want it in the loss's shape, [batch, K])."""
-        weight = sample.get("priority_weight", None)
-        if weight is not None:
-            sample.set("priority_weight", weight.unsqueeze(-1).expand(*weight.shape, self.n_agents))
-        return super().update(sample)  # type: ignore[misc]
 
     def prepare(self, batch: TensorDictBase) -> TensorDictBase:
         """``batch`` with ``("next", "agents", "done" | "terminated")``: the fleet's flags, one per UAV."""

@@ -12,6 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
+from tensordict import TensorDictBase
+
 from uavbls.algos.fleet import FleetAlgorithm
 from uavbls.algos.sac import Sac, SacConfig
 from uavbls.config.validation import require
@@ -46,6 +49,20 @@ class Masac(FleetAlgorithm, Sac):
         self.loss_module.set_keys(action=ACTION, state_action_value=Q_VALUE, log_prob=LOG_PROB, **self.agent_keys())
         self.loss_module.make_value_estimator(gamma=self.algo.gamma)
         self.compute_losses = self.compile_loss(self.loss_module)
+
+    @staticmethod
+    def transition_td_error(td_error: torch.Tensor) -> torch.Tensor:
+        """A fleet transition's priority is its largest UAV's TD error (TorchRL's sampler reduces
+        a multi-dimensional priority the same way, by its max)."""
+        return td_error.flatten(1).amax(dim=1)
+
+    def update(self, sample: TensorDictBase) -> dict[str, torch.Tensor]:
+        """SAC's update, with a prioritized sample's importance weight given to every UAV's loss
+        term (TorchRL's losses want it in the loss's shape, [batch, K])."""
+        weight = sample.get("priority_weight", None)
+        if weight is not None:
+            sample.set("priority_weight", weight.unsqueeze(-1).expand(*weight.shape, self.n_agents))
+        return super().update(sample)
 
     def temperature_kwargs(self) -> dict:
         kwargs = super().temperature_kwargs()

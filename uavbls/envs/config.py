@@ -412,6 +412,17 @@ class EnvConfig:
     traffic: TrafficConfig = field(default_factory=TrafficConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
 
+    def _require_points_in_area(self, name: str, points, count_field: str, count: int, each: str) -> None:
+        """``points`` is a list of ``count`` [x, y] pairs, each inside the area; else an error naming ``name``."""
+        require(
+            len(points) == count and all(len(p) == 2 for p in points),
+            name,
+            points,
+            f"must be a list of {count_field}={count} [x, y] pairs",
+        )
+        inside = all(0 <= x <= self.area.size_x_m and 0 <= y <= self.area.size_y_m for x, y in points)
+        require(inside, name, points, f"{each} inside the area")
+
     def __post_init__(self) -> None:
         convert_choices(self, "env")
         require(self.n_sensors >= 1, "env.n_sensors", self.n_sensors, "must be an integer >= 1")
@@ -419,25 +430,15 @@ class EnvConfig:
         require(self.horizon_slots >= 1, "env.horizon_slots", self.horizon_slots, "must be an integer >= 1")
         if self.sensor_positions_m is not None:
             positions = self.sensor_positions_m
-            require(
-                len(positions) == self.n_sensors and all(len(p) == 2 for p in positions),
-                "env.sensor_positions_m",
-                positions,
-                f"must be a list of env.n_sensors={self.n_sensors} [x, y] pairs",
+            self._require_points_in_area(
+                "env.sensor_positions_m", positions, "env.n_sensors", self.n_sensors, "every sensor must lie"
             )
-            inside = all(0 <= x <= self.area.size_x_m and 0 <= y <= self.area.size_y_m for x, y in positions)
-            require(inside, "env.sensor_positions_m", positions, "every sensor must lie inside the area")
         require(self.n_uavs >= 1, "env.n_uavs", self.n_uavs, "must be an integer >= 1")
         starts = self.fleet.start_positions_m
         if starts is not None:
-            require(
-                len(starts) == self.n_uavs and all(len(p) == 2 for p in starts),
-                "env.fleet.start_positions_m",
-                starts,
-                f"must be a list of env.n_uavs={self.n_uavs} [x, y] pairs",
+            self._require_points_in_area(
+                "env.fleet.start_positions_m", starts, "env.n_uavs", self.n_uavs, "every UAV must start"
             )
-            inside = all(0 <= x <= self.area.size_x_m and 0 <= y <= self.area.size_y_m for x, y in starts)
-            require(inside, "env.fleet.start_positions_m", starts, "every UAV must start inside the area")
         coverage = self.coverage_m
         require(
             coverage > self.area.altitude_m,

@@ -200,24 +200,11 @@ class FleetEnv(UavBlsEnv):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """WPT from every UAV within D_max (eqs. 1–2 over the fleet). Returns the slant distances
         [B, K, N] [m], the in-range mask [B, K, N] and the harvested power [B, N] [W]."""
-        cfg = self.config
-        dist_m = physics.distance_m(uav_xy_m, self.sensor_xy_m.unsqueeze(1), cfg.area.altitude_m)
+        dist_m = physics.distance_m(uav_xy_m, self.sensor_xy_m.unsqueeze(1), self.config.area.altitude_m)
         in_range = dist_m <= self.coverage_m
-        received_W = physics.friis_received_power_W(
-            tx_power_W.unsqueeze(-1),
-            dist_m,
-            wavelength_m=cfg.wpt.wavelength_m,
-            gain_tx_dBi=cfg.wpt.gain_tx_dBi,
-            gain_rx_dBi=cfg.wpt.gain_rx_dBi,
-            path_loss_exponent=cfg.wpt.path_loss_exponent,
-        )
-        harvested_W = physics.harvested_power_W(
-            physics.combined_received_power_W(received_W, in_range),
-            sensitivity_W=cfg.wpt.sensitivity_W,
-            saturation_W=cfg.wpt.saturation_W,
-            poly_coeffs_dBm=cfg.wpt.efficiency_poly_dBm,
-        )
-        self.harvested_J += harvested_W * cfg.slot_s
+        received_W = physics.combined_received_power_W(self._received_W(tx_power_W, dist_m), in_range)
+        harvested_W = self._rectified_W(received_W)
+        self.harvested_J += harvested_W * self.config.slot_s
         return dist_m, in_range, harvested_W
 
     def _fleet_uplink(

@@ -369,28 +369,33 @@ class UavBlsEnv(EnvBase):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """WPT to the sensors within D_max (eqs. 1–2). Returns the slant distances [m], the in-range
         mask and the harvested power [W]; accumulates the harvested energy."""
-        cfg = self.config
-        dist_m = physics.distance_m(uav_xy_m, self.sensor_xy_m, cfg.area.altitude_m)
+        dist_m = physics.distance_m(uav_xy_m, self.sensor_xy_m, self.config.area.altitude_m)
         in_range = dist_m <= self.coverage_m
-        received_W = physics.friis_received_power_W(
+        harvested_W = self._rectified_W(self._received_W(tx_power_W, dist_m)) * in_range
+        self.harvested_J += harvested_W * self.config.slot_s
+        return dist_m, in_range, harvested_W
+
+    def _received_W(self, tx_power_W: torch.Tensor, dist_m: torch.Tensor) -> torch.Tensor:
+        """Friis (eq. 1) at each distance, the transmit power broadcast over the last dim [W]."""
+        wpt = self.config.wpt
+        return physics.friis_received_power_W(
             tx_power_W.unsqueeze(-1),
             dist_m,
-            wavelength_m=cfg.wpt.wavelength_m,
-            gain_tx_dBi=cfg.wpt.gain_tx_dBi,
-            gain_rx_dBi=cfg.wpt.gain_rx_dBi,
-            path_loss_exponent=cfg.wpt.path_loss_exponent,
+            wavelength_m=wpt.wavelength_m,
+            gain_tx_dBi=wpt.gain_tx_dBi,
+            gain_rx_dBi=wpt.gain_rx_dBi,
+            path_loss_exponent=wpt.path_loss_exponent,
         )
-        harvested_W = (
-            physics.harvested_power_W(
-                received_W,
-                sensitivity_W=cfg.wpt.sensitivity_W,
-                saturation_W=cfg.wpt.saturation_W,
-                poly_coeffs_dBm=cfg.wpt.efficiency_poly_dBm,
-            )
-            * in_range
+
+    def _rectified_W(self, received_W: torch.Tensor) -> torch.Tensor:
+        """The non-linear rectifier (eq. 2) on the received RF power [W]."""
+        wpt = self.config.wpt
+        return physics.harvested_power_W(
+            received_W,
+            sensitivity_W=wpt.sensitivity_W,
+            saturation_W=wpt.saturation_W,
+            poly_coeffs_dBm=wpt.efficiency_poly_dBm,
         )
-        self.harvested_J += harvested_W * cfg.slot_s
-        return dist_m, in_range, harvested_W
 
     def _arrivals(self) -> torch.Tensor:
         """Data arrivals: Bernoulli occurrence, normal volume clipped at zero. Returns the new bits per sensor."""
