@@ -316,6 +316,19 @@ class FleetStudyConfig:
             "masac_pp": ["algo=masac", "replay=prioritized", "model.actor=performer", "model.tokens=sensors"],
             # MASAC whose warm-up is one noisy split-Tour episode per env instead of random actions
             "masac_tour": ["algo=masac", "algo.warmup_policy=tour", "algo.init_random_frames=51_200"],
+            # MAPPO on Stable-Baselines3's PPO schedule (8 envs × 2048-slot rollouts, 10 epochs of minibatches of
+            # 64), the schedule on which the single-UAV PPO reached 115 % of the planner (docs/algorithms.md), to
+            # 1 048 576 frames: 160 gradient steps per 1 024 frames where the parallel MAPPO takes 1
+            "mappo_sb3_schedule": [
+                "algo=mappo",
+                "train.n_envs=8",
+                "algo.frames_per_batch=16_384",
+                "algo.minibatch_size=64",
+                "algo.epochs=10",
+                "train.total_frames=1_048_576",
+                "train.eval_every_frames=65_536",
+                "train.checkpoint_every_frames=262_144",
+            ],
         }
     )
     learner_cells: list[list[int]] = field(default_factory=lambda: [[2, 20], [3, 20]])  # [K, N] pairs
