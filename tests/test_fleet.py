@@ -107,6 +107,15 @@ def test_each_sensor_uploads_to_its_strongest_uav_only():
     assert chosen.tolist() == [[[True, False, True, True], [False, True, False, False]]]
     nobody = physics.strongest_association(gain, torch.zeros_like(in_range))
     assert not nobody.any()
+    # many sensors, four UAVs, ties: numpy's argmax (the first maximum) picks the same UAV
+    generator = torch.Generator().manual_seed(0)
+    gain = torch.randint(0, 3, (64, 4, 30), generator=generator).float()
+    in_range = torch.rand(64, 4, 30, generator=generator) < 0.7
+    masked = np.where(in_range.numpy(), gain.numpy(), -1.0)
+    expected = np.zeros(masked.shape, dtype=bool)
+    np.put_along_axis(expected, masked.argmax(axis=1)[:, None, :], True, axis=1)
+    chosen = physics.strongest_association(gain, in_range)
+    np.testing.assert_array_equal(chosen.numpy(), expected & in_range.numpy())
 
 
 def test_collisions_flag_both_uavs_closer_than_the_separation():

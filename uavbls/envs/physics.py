@@ -288,9 +288,16 @@ def strongest_association(channel_gain: Tensor, in_range: Tensor) -> Tensor:
     """Each sensor uploads to the UAV in range with the largest |h_ik|² this slot (the lowest index
     on a tie), a_ik ∈ {0, 1} (docs/fleet.md, eq. F2); (..., K, N) → bool (..., K, N)."""
     masked = torch.where(in_range, channel_gain, torch.full_like(channel_gain, -1.0))
-    best = masked.argmax(dim=-2, keepdim=True)
-    chosen = torch.zeros_like(in_range).scatter_(-2, best, True)
-    return chosen & in_range
+    # The first UAV at the maximum, found by comparing with amax UAV by UAV: argmax over a middle
+    # dimension is ≈ 20× slower on CPU (12 ms a slot at B = 4096) and was most of a fleet step's time.
+    top = masked.amax(dim=-2)
+    taken = torch.zeros_like(top, dtype=torch.bool)
+    chosen = []
+    for k in range(masked.shape[-2]):
+        first = (masked[..., k, :] == top) & ~taken
+        taken |= first
+        chosen.append(first)
+    return torch.stack(chosen, dim=-2) & in_range
 
 
 def collisions(uav_xy_m: Tensor, min_separation_m: float) -> Tensor:
