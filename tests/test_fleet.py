@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from uavbls.envs import physics
@@ -394,8 +395,6 @@ def test_the_fleet_learners_refuse_what_their_replay_cannot_do_by_name(compose_c
     from uavbls.config.schema import to_config
     from uavbls.training.builders import resolve_choices
 
-    with pytest.raises(ConfigError, match=r"algo\.n_step=3 is invalid: must be 1"):
-        to_config(compose_config(["algo=masac", "algo.n_step=3"]))
     config = to_config(compose_config(["algo=mappo", "replay=prioritized"]))
     with pytest.raises(ConfigError, match=r"replay\.kind='prioritized' is invalid for algo=mappo: it is on-policy"):
         resolve_choices(config)
@@ -428,6 +427,68 @@ def test_the_fleet_sac_on_prioritized_replay_stores_each_transitions_largest_uav
     assert sample.get("priority_weight").shape == (config.algo.batch_size, 3)  # each UAV's loss weighted
     assert per_uav.shape[:2] == (config.algo.batch_size, 3) and stored[0].shape == (config.algo.batch_size,)
     torch.testing.assert_close(stored[0], per_uav.reshape(config.algo.batch_size, -1).max(dim=1).values)
+
+
+def fleet_batch(agent, steps: int, start: int, episode_end: int | None):
+    """Two envs × ``steps`` slots from slot ``start`` of a fleet of two: UAV k earns (k + 1) · t
+    in slot t, so each UAV's n-step sum is told apart; the episode ends after slot ``episode_end``."""
+    k, width = agent.n_agents, agent.layout.size
+    t = torch.arange(start, start + steps, dtype=torch.float32).expand(2, steps)
+    done = (t == episode_end).unsqueeze(-1) if episode_end is not None else torch.zeros(2, steps, 1, dtype=torch.bool)
+    obs = t.reshape(2, steps, 1, 1).expand(2, steps, k, width) / 100
+    reward = t.reshape(2, steps, 1, 1) * torch.arange(1, k + 1, dtype=torch.float32).reshape(1, 1, k, 1)
+    agents = {"observation": obs.clone(), "action": torch.zeros(2, steps, k, 3)}
+    return TensorDict(
+        {
+            "agents": agents,
+            "next": {
+                "agents": {"observation": obs + 0.01, "reward": reward},
+                "done": done,
+                "terminated": torch.zeros_like(done),
+                "truncated": done.clone(),
+            },
+        },
+        batch_size=[2, steps],
+    )
+
+
+def test_the_fleet_sac_sums_each_uavs_n_step_rewards_and_discounts_its_bootstrap_to_match(compose_config):
+    from conftest import tiny_overrides
+
+    from uavbls.algos.fleet import STEPS_TO_NEXT_OBS
+    from uavbls.config.schema import to_config
+    from uavbls.training.builders import make_agent, make_env, resolve_choices
+
+    gamma, n = 0.5, 3
+    overrides = [*tiny_overrides("masac"), "env.n_uavs=2", f"algo.n_step={n}", f"algo.gamma={gamma}"]
+    config = to_config(compose_config([*overrides, "algo.init_random_frames=1000000"]))
+    choices = resolve_choices(config)
+    env = make_env(config, choices, batch_size=2, device=torch.device("cpu"), seed=0)
+    agent = make_agent(config, choices, env, torch.device("cpu"))
+    agent.store(fleet_batch(agent, 6, 0, None))
+    agent.store(fleet_batch(agent, 6, 6, episode_end=9))  # slots 10, 11 belong to the next episode
+    assert agent.stored == agent.frames - 2 * n  # each env holds its last n steps back
+    stored = agent.buffer.storage.get(torch.arange(agent.stored))
+    env0 = torch.cat([torch.arange(0, 3), torch.arange(6, 12)])  # each store writes env 0's steps, then env 1's
+    # by hand: R_t = Σ_j γ^j r_{t+j} over at most n slots, never past slot 9, for UAV k: (k + 1) times UAV 0's
+    uav0 = [t + gamma * (t + 1) + gamma**2 * (t + 2) for t in range(8)] + [8 + gamma * 9]
+    rewards = stored["next", "agents", "reward"][env0]
+    for k in range(2):
+        assert rewards[:, k, 0].tolist() == pytest.approx([(k + 1) * r for r in uav0])
+    steps = stored[STEPS_TO_NEXT_OBS][env0]
+    assert steps.shape == rewards.shape and steps[:, 0, 0].tolist() == [3] * 8 + [2]
+    # the loss's bootstrap: r + γ^steps · (1 − terminated) · V(next), each UAV's own
+    estimator = agent.loss_module.value_estimator
+    sample = stored.clone()
+    generator = torch.Generator().manual_seed(0)
+    shape = stored["next", "agents", "reward"].shape
+    sample.set(("next", estimator.tensor_keys.value), torch.randn(shape, generator=generator))
+    next_value = sample.get(("next", estimator.tensor_keys.value))
+    target = estimator.value_estimate(sample)
+    alive = 1.0 - stored["next", "agents", "terminated"].float()
+    expected = stored["next", "agents", "reward"] + gamma ** stored[STEPS_TO_NEXT_OBS].float() * alive * next_value
+    torch.testing.assert_close(target, expected)
+    agent.gradient_step()  # the loss takes the n-step batch as it is stored
 
 
 # ------------------------------------------------------------------ the paper's Performer per UAV

@@ -46,6 +46,9 @@ TRANSITION_KEYS = (
     ("next", "done"),
     ("next", "terminated"),
 )
+# The episode-end flags the n-step window reads (TorchRL's ``MultiStep`` takes them at the root),
+# besides a transition's own: a fleet's transitions keep only the per-UAV copies.
+N_STEP_FLAGS = (("next", "done"), ("next", "terminated"))
 
 
 class LossFunction(Choice):
@@ -217,6 +220,7 @@ class OffPolicyAlgorithm(Algorithm):
 
     target_updater: SoftUpdate
     transition_keys: ClassVar[tuple] = TRANSITION_KEYS  # what the replay buffer keeps of a step
+    reward_key: ClassVar[str | tuple[str, ...]] = "reward"  # under "next": what the n-step window sums
 
     def __init__(
         self,
@@ -232,7 +236,11 @@ class OffPolicyAlgorithm(Algorithm):
         self.buffer = make_replay_buffer(config.replay, replay_kind, batch_size=self.algo.batch_size, device=device)
         # n-step windows span collected batches: each env's last n steps are held back until
         # their future is known, so the buffer lags the collector by n steps per env.
-        self.n_step = NStepReturns(self.algo.n_step, self.algo.gamma) if self.algo.n_step > 1 else None
+        self.n_step = (
+            NStepReturns(self.algo.n_step, self.algo.gamma, reward_key=self.reward_key)
+            if self.algo.n_step > 1
+            else None
+        )
         self.stored = 0  # transitions written to the buffer (frames minus what n-step holds back)
 
     @abstractmethod
@@ -255,16 +263,20 @@ class OffPolicyAlgorithm(Algorithm):
 
     def store(self, batch: TensorDictBase) -> None:
         """Add a collected (B, T) batch to the replay buffer (through the n-step transform) and count its frames."""
-        transitions = self.prepare(batch).select(*self.transition_keys)
-        if self.n_step is not None:  # (B, T) in, (B, T') out: n-step rewards and steps_to_next_obs
-            transitions = self.n_step(transitions)
-            transitions = (
-                None if transitions is None else transitions.select(*self.transition_keys, "steps_to_next_obs")
-            )
+        if self.n_step is None:
+            transitions = self.prepare(batch).select(*self.transition_keys)
+        else:  # (B, T) in, (B, T') out: n-step rewards and steps_to_next_obs
+            transitions = self.n_step(self.prepare(batch).select(*self.transition_keys, *N_STEP_FLAGS, strict=False))
+            transitions = None if transitions is None else self.n_step_transitions(transitions)
         if transitions is not None and transitions.numel():
             self.buffer.extend(transitions.reshape(-1))
             self.stored += transitions.numel()
         self.frames += batch.numel()
+
+    def n_step_transitions(self, transitions: TensorDictBase) -> TensorDictBase:
+        """What the buffer keeps of the n-step transform's output: the transition and its
+        ``steps_to_next_obs`` (the value estimator discounts the bootstrap by γ to that power)."""
+        return transitions.select(*self.transition_keys, "steps_to_next_obs")
 
     def gradient_step(self) -> dict[str, torch.Tensor]:
         """One update: sample → loss → optimizers and targets → priorities → counters (and FAVOR+ redraws)."""

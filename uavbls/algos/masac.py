@@ -4,35 +4,23 @@ that read every UAV's observation and action (MASAC: centralised training, decen
 execution) or each UAV's own (ISAC). The temperature's target entropy is per UAV (−3, the
 dimension of one UAV's action). Everything else, and every hyperparameter, is SAC's
 (``uavbls.algos.sac``); uniform replay by default, or ``replay=prioritized`` (a fleet transition's
-priority is its largest UAV TD error); one-step returns only (``algo.n_step=1``): the n-step window
-is per transition, not yet per fleet. ``replay=prioritized model.actor=performer
+priority is its largest UAV TD error); n-step returns (``algo.n_step``) sum each UAV's rewards up to
+the fleet's shared episode end. ``replay=prioritized model.actor=performer
 model.tokens=sensors`` is the paper's SAC-PP per UAV."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from tensordict import TensorDictBase
 
-from uavbls.algos.fleet import FleetAlgorithm
+from uavbls.algos.fleet import STEPS_TO_NEXT_OBS, FleetAlgorithm
 from uavbls.algos.sac import Sac, SacConfig
-from uavbls.config.validation import require
 from uavbls.models.fleet import ACTION, LOG_PROB, Q_VALUE, make_fleet_actor, make_fleet_q
-
-
-@dataclass
-class FleetSacConfig(SacConfig):
-    """SAC's fields; one-step returns only."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        require(self.n_step == 1, "algo.n_step", self.n_step, "must be 1 for the fleet's SAC (one-step returns)")
 
 
 class Masac(FleetAlgorithm, Sac):
     name = "masac"
-    config_class = FleetSacConfig
+    config_class = SacConfig
     replay_kinds = ("uniform", "prioritized")  # prioritized: SAC-PP's replay, a transition by its largest UAV TD error
     centralised_critic = True
 
@@ -48,6 +36,8 @@ class Masac(FleetAlgorithm, Sac):
         self.loss_module = self.make_loss(critic)
         self.loss_module.set_keys(action=ACTION, state_action_value=Q_VALUE, log_prob=LOG_PROB, **self.agent_keys())
         self.loss_module.make_value_estimator(gamma=self.algo.gamma)
+        # n-step returns: γ^(slots to the bootstrap) per UAV, beside the UAV's reward
+        self.loss_module.value_estimator.set_keys(steps_to_next_obs=STEPS_TO_NEXT_OBS)
         self.compute_losses = self.compile_loss(self.loss_module)
 
     @staticmethod

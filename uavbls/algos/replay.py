@@ -55,10 +55,13 @@ class NStepReturns:
     window private). ``held`` is public so that a checkpoint carries it and a resumed run
     continues bit for bit."""
 
-    def __init__(self, n_steps: int, gamma: float):
+    def __init__(self, n_steps: int, gamma: float, reward_key: str | tuple[str, ...] = "reward"):
         self.n_steps = n_steps
         self.multi_step = MultiStep(gamma, n_steps)
         self.multi_step.mask_key = "mask"  # MultiStepTransform's default; our batches carry no mask
+        # a fleet's rewards are the UAVs' ("agents", "reward"), [..., K, 1]: summed per UAV, the
+        # episode's end read from the fleet's shared done flags at the root
+        self.multi_step.reward_keys = (reward_key,)
         self.held: TensorDictBase | None = None  # each env's last n steps, their futures unknown yet
 
     def __call__(self, batch: TensorDictBase) -> TensorDictBase | None:
