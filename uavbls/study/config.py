@@ -318,6 +318,8 @@ class FleetStudyConfig:
             "masac_pp": ["algo=masac", "replay=prioritized", "model.actor=performer", "model.tokens=sensors"],
             # MASAC whose warm-up is one noisy split-Tour episode per env instead of random actions
             "masac_tour": ["algo=masac", "algo.warmup_policy=tour", "algo.init_random_frames=51_200"],
+            # MASAC with SAC's parallel 3-step returns (each UAV's rewards summed; its regime keeps 1)
+            "masac_nstep3": ["algo=masac", "algo.n_step=3"],
             # MAPPO on Stable-Baselines3's PPO schedule (8 envs × 2048-slot rollouts, 10 epochs of minibatches of
             # 64), the schedule on which the single-UAV PPO reached 115 % of the planner (docs/algorithms.md), to
             # 1 048 576 frames: 160 gradient steps per 1 024 frames where the parallel MAPPO takes 1
