@@ -489,6 +489,15 @@ def test_the_fleet_sac_sums_each_uavs_n_step_rewards_and_discounts_its_bootstrap
     expected = stored["next", "agents", "reward"] + gamma ** stored[STEPS_TO_NEXT_OBS].float() * alive * next_value
     torch.testing.assert_close(target, expected)
     agent.gradient_step()  # the loss takes the n-step batch as it is stored
+    # the held-back steps travel with a checkpoint: a resumed fleet stores what the original stores
+    resumed = make_agent(config, choices, env, torch.device("cpu"))
+    resumed.load_state_dict(agent.state_dict())
+    for copy in (agent, resumed):
+        copy.store(fleet_batch(copy, 6, 12, None))
+    fresh = resumed.buffer.storage.get(torch.arange(len(resumed.buffer)))["next", "agents", "reward"]
+    torch.testing.assert_close(
+        fresh, agent.buffer.storage.get(torch.arange(agent.stored))["next", "agents", "reward"][-len(fresh) :]
+    )
 
 
 # ------------------------------------------------------------------ the paper's Performer per UAV

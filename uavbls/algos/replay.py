@@ -81,5 +81,6 @@ class NStepReturns:
         if state is None:
             self.held = None
             return
-        batch = next(iter(v for v in state.values() if isinstance(v, torch.Tensor))).shape[:2]
-        self.held = TensorDict(state, batch_size=batch, device=device)
+        # (B, n) from any leaf: a fleet's window holds only nested groups ("agents", "next") at its top
+        leaf = next(iter(TensorDict(state, batch_size=[]).values(include_nested=True, leaves_only=True)))
+        self.held = TensorDict(state, batch_size=leaf.shape[:2], device=device)
