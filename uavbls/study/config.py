@@ -304,7 +304,7 @@ class FleetStudyConfig:
     # learner_cells, through the study jobs and the store like a Fig. 2 run, and scored by its final
     # policy on the cells' held-out episodes. [] trains none.
     learners: list[str] = field(
-        default_factory=lambda: ["masac", "mappo", "mappo_sb3_schedule", "masac_tour", "masac_pp"]
+        default_factory=lambda: ["masac", "masac_nstep3", "mappo", "mappo_sb3_schedule", "masac_tour", "masac_pp"]
     )
     # Each learner's uavbls.train overrides, its algo= first (one of uavbls.algos.FLEET_ALGORITHMS); each
     # has a golden run (uavbls/study/golden.json) that retires its records when its numbers move.
