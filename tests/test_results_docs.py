@@ -17,6 +17,8 @@ BLOCKS = {
     "README.md": [("headline", "profile=readme")],
     "docs/results.md": [(None, PAPER), (None, RICH), ("states", RICH)],
     "docs/algorithms.md": [
+        ("headline", "profile=readme_n40"),
+        ("headline", "profile=readme_area600"),
         ("planner", "profile=readme"),
         ("planner", PAPER),
         ("planner", RICH),
