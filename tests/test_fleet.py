@@ -455,7 +455,7 @@ def fleet_batch(agent, steps: int, start: int, episode_end: int | None):
 def test_the_fleet_sac_sums_each_uavs_n_step_rewards_and_discounts_its_bootstrap_to_match(compose_config):
     from conftest import tiny_overrides
 
-    from uavbls.algos.fleet import STEPS_TO_NEXT_OBS
+    from uavbls.algos.masac import STEPS_TO_NEXT_OBS
     from uavbls.config.schema import to_config
     from uavbls.training.builders import make_agent, make_env, resolve_choices
 
@@ -480,10 +480,8 @@ def test_the_fleet_sac_sums_each_uavs_n_step_rewards_and_discounts_its_bootstrap
     # the loss's bootstrap: r + γ^steps · (1 − terminated) · V(next), each UAV's own
     estimator = agent.loss_module.value_estimator
     sample = stored.clone()
-    generator = torch.Generator().manual_seed(0)
-    shape = stored["next", "agents", "reward"].shape
-    sample.set(("next", estimator.tensor_keys.value), torch.randn(shape, generator=generator))
-    next_value = sample.get(("next", estimator.tensor_keys.value))
+    next_value = torch.randn(stored["next", "agents", "reward"].shape, generator=torch.Generator().manual_seed(0))
+    sample.set(("next", estimator.tensor_keys.value), next_value)
     target = estimator.value_estimate(sample)
     alive = 1.0 - stored["next", "agents", "terminated"].float()
     expected = stored["next", "agents", "reward"] + gamma ** stored[STEPS_TO_NEXT_OBS].float() * alive * next_value

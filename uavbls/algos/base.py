@@ -266,7 +266,7 @@ class OffPolicyAlgorithm(Algorithm):
         if self.n_step is None:
             transitions = self.prepare(batch).select(*self.transition_keys)
         else:  # (B, T) in, (B, T') out: n-step rewards and steps_to_next_obs
-            transitions = self.n_step(self.prepare(batch).select(*self.transition_keys, *N_STEP_FLAGS, strict=False))
+            transitions = self.n_step(self.prepare(batch).select(*self.transition_keys, *N_STEP_FLAGS))
             transitions = None if transitions is None else self.n_step_transitions(transitions)
         if transitions is not None and transitions.numel():
             self.buffer.extend(transitions.reshape(-1))

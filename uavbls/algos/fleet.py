@@ -12,8 +12,6 @@ from tensordict import TensorDictBase
 
 from uavbls.models.fleet import ACTION, DONE, OBSERVATION, REWARD, TERMINATED
 
-STEPS_TO_NEXT_OBS = ("agents", "steps_to_next_obs")  # n-step returns: the slots to each UAV's bootstrap
-
 
 class FleetAlgorithm:
     """A mix-in before the single-UAV algorithm it generalises (``class Mappo(FleetAlgorithm, Ppo)``)."""
@@ -29,8 +27,6 @@ class FleetAlgorithm:
         ("next", *TERMINATED),
     )
 
-    reward_key: ClassVar[tuple] = REWARD  # the n-step window sums each UAV's reward
-
     @property
     def n_agents(self) -> int:
         return self.layout.n_uavs  # type: ignore[attr-defined]
@@ -45,11 +41,3 @@ class FleetAlgorithm:
         for flag in ("done", "terminated"):
             batch.set(("next", "agents", flag), batch.get(("next", flag)).unsqueeze(-2).expand(reward.shape))
         return batch
-
-    def n_step_transitions(self, transitions: TensorDictBase) -> TensorDictBase:
-        """The transition with its ``steps_to_next_obs`` beside each UAV's reward, ``[..., K, 1]``
-        (where the loss's value estimator reads it, ``STEPS_TO_NEXT_OBS``)."""
-        reward = transitions.get(("next", *REWARD))
-        steps = transitions.get("steps_to_next_obs")
-        transitions.set(STEPS_TO_NEXT_OBS, steps.reshape(*steps.shape, 1, 1).expand(reward.shape))
-        return transitions.select(*self.transition_keys, STEPS_TO_NEXT_OBS)

@@ -13,9 +13,11 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from uavbls.algos.fleet import STEPS_TO_NEXT_OBS, FleetAlgorithm
+from uavbls.algos.fleet import FleetAlgorithm
 from uavbls.algos.sac import Sac, SacConfig
-from uavbls.models.fleet import ACTION, LOG_PROB, Q_VALUE, make_fleet_actor, make_fleet_q
+from uavbls.models.fleet import ACTION, LOG_PROB, Q_VALUE, REWARD, make_fleet_actor, make_fleet_q
+
+STEPS_TO_NEXT_OBS = ("agents", "steps_to_next_obs")  # n-step returns: the slots to each UAV's bootstrap
 
 
 class Masac(FleetAlgorithm, Sac):
@@ -23,6 +25,7 @@ class Masac(FleetAlgorithm, Sac):
     config_class = SacConfig
     replay_kinds = ("uniform", "prioritized")  # prioritized: SAC-PP's replay, a transition by its largest UAV TD error
     centralised_critic = True
+    reward_key = REWARD  # the n-step window sums each UAV's reward
 
     def build(self) -> None:
         model = self.config.model
@@ -53,6 +56,14 @@ class Masac(FleetAlgorithm, Sac):
         if weight is not None:
             sample.set("priority_weight", weight.unsqueeze(-1).expand(*weight.shape, self.n_agents))
         return super().update(sample)
+
+    def n_step_transitions(self, transitions: TensorDictBase) -> TensorDictBase:
+        """The transition with its ``steps_to_next_obs`` beside each UAV's reward, ``[..., K, 1]``
+        (where the loss's value estimator reads it, ``STEPS_TO_NEXT_OBS``)."""
+        reward = transitions.get(("next", *REWARD))
+        steps = transitions.get("steps_to_next_obs")
+        transitions.set(STEPS_TO_NEXT_OBS, steps.reshape(*steps.shape, 1, 1).expand(reward.shape))
+        return transitions.select(*self.transition_keys, STEPS_TO_NEXT_OBS)
 
     def temperature_kwargs(self) -> dict:
         kwargs = super().temperature_kwargs()
